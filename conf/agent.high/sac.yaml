@@ -1,0 +1,13 @@
+# SAC goal proposer (thesis Table A.2; continuous proposals floored into cells on grids)
+defaults:
+  - agent_schema
+algorithm: sac
+gamma: ${env.gamma}
+tau: 0.005
+hidden: [128, 128, 128, 128]
+lr: 3.0e-4
+alpha: 1.0
+fixed_alpha: true
+buffer_size: 1000000
+batch_size: 256
+updates_per_episode: 5

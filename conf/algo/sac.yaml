@@ -1,0 +1,9 @@
+# @package _global_
+# flat baseline: SAC (thesis Section 5.3); the flat agent is agent.low
+defaults:
+  - override /agent.low: sac
+algorithm: sac
+her:
+  enabled: false
+  strategy: future
+  n_relabel: 1

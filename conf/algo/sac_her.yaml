@@ -1,0 +1,9 @@
+# @package _global_
+# flat baseline: SAC + HER (thesis Section 5.3); the flat agent is agent.low
+defaults:
+  - override /agent.low: sac
+algorithm: sac_her
+her:
+  enabled: true
+  strategy: future
+  n_relabel: 1

@@ -1,0 +1,48 @@
+# LRGP and its flat baselines. Groups: env, algo, agent.high, agent.low, logger.
+#   python train.py                                  # LRGP on Simple MiniGrid Empty 15x15
+#   python train.py env=minigrid_fourrooms agent.high=td3 seed=1
+#   python train.py algo=ddqn_her env.size=7 train.episodes=500
+defaults:
+  - config_schema
+  - agent.high: sac
+  - agent.low: ddqn
+  - env: minigrid_empty
+  - algo: lrgp
+  - logger: csv
+  - _self_
+
+seed: 0
+device: cpu
+resume: null
+# torch intra-op threads per run (1 is fastest for these small networks and lets sweeps run in parallel)
+threads: 1
+
+train:
+  episodes: ${env.episodes}
+  num_envs: 1
+  checkpoint_every: 1000
+  progress: auto
+  log_every: 50
+
+eval:
+  every: 50
+  episodes: 50
+  seed_offset: 10000
+
+exploration:
+  schedule: exponential
+  start: 0.65
+  end: 0.1
+  decay: 0.9994
+
+hydra:
+  run:
+    dir: outputs/${env.name}/${algorithm}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [resume]

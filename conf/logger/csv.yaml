@@ -1,0 +1,3 @@
+# torchrl csv logger
+backend: csv
+project: lrgp_torchrl

@@ -1,0 +1,3 @@
+# no logger (eval.csv and summary.json are still written)
+backend: none
+project: lrgp_torchrl

@@ -1,0 +1,3 @@
+# torchrl tensorboard logger
+backend: tensorboard
+project: lrgp_torchrl

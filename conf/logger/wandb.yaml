@@ -1,0 +1,3 @@
+# torchrl wandb logger
+backend: wandb
+project: lrgp_torchrl

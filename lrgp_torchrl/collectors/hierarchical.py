@@ -1,0 +1,403 @@
+"""The hierarchical collector of LRGP (thesis Algorithm 4.1; design.md, "Data flow").
+
+B episodes run in parallel on one batched goal env. Each tick, vectorised over the B envs:
+
+1. **Decide.** Every live env without a run in progress asks the reachability function whether
+   the top of its goal stack is reachable from its state (Section 4.3.3). Envs whose top goal is
+   not: the high agent proposes a subgoal (one batched forward); bad proposals (equal to the top
+   goal, already achieved by the state, or never visited: Section 4.3.2 "Special Cases" and 4.3.4)
+   become penalty transitions and are not pushed, good ones are pushed. This repeats until every
+   env has a reachable top goal or has used its Hh proposals. A proposal never steps the env.
+2. **Act.** Every live env takes one low-level step towards its top goal (one batched forward,
+   one batched ``env.step``). The low transition carries the subgoal as its goal, with reward and
+   ``terminated`` recomputed for it (Section 4.3.1).
+3. **Bookkeep.** A run ends on reaching its subgoal, on the run limit (Hl actions, or Hl forward
+   moves within 2 Hl actions: ``run_limit="forward"``, the author's rule for MiniGrid), or on the
+   env's time limit; its positive state-goal pairs go to the reachability table, its end state to
+   the episode's run endpoints, and every goal it achieves is popped. An episode ends on an empty
+   stack (success), after more than Hh proposals, or on the env's time limit; its run endpoints
+   are expanded into high-level transitions (Section 4.3.2), its low transitions relabelled by
+   HER, and the env is reset in place.
+
+The collector knows the agents only through TensorDict modules (``low.act(td, explore)`` and
+``high.propose(td, explore)`` / ``high.goal_to_action``). It yields, per batch, a TensorDict of
+the statistics of the episodes that finished (success, proposals, steps, runs, ...).
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Callable, Iterator
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.collectors import BaseCollector
+
+from ..data.high_level import batched_high_level_transitions, penalty_transitions
+from ..data.reachability import run_reachable_pairs
+from ..envs.base import GoalEnv
+from .goal_stack import GoalStack
+
+__all__ = ["HierarchicalCollector", "EPISODE_STATS"]
+
+#: per-episode statistics the collector yields (one row per finished episode)
+EPISODE_STATS = ("success", "proposals", "steps", "runs", "run_successes", "max_proposals", "stuck", "time_limit")
+
+
+class HierarchicalCollector(BaseCollector):
+    """Collects LRGP episodes on a batched goal env (see the module docstring).
+
+    Args:
+        env: a batched :class:`~lrgp_torchrl.envs.GoalEnv` (``batch_size=[B]``).
+        high: the goal proposer (``propose(td, explore) -> goals``, ``goal_to_action(goals)``).
+        low: the low agent (``act(td, explore) -> td`` writing ``"action"``).
+        reachability: ``query(states, goals, epsilon, generator)`` / ``add(states, goals)``.
+        visited_goals: the visited-goal history (Section 4.3.4), or None to switch it off.
+        low_horizon: Hl. high_horizon: Hh.
+        run_limit: ``"actions"`` (a run is at most Hl actions, the thesis) or ``"forward"`` (at
+            most Hl forward moves and 2 Hl actions, the author's MiniGrid rule).
+        train: training mode (explore, write buffers and tables) or evaluation mode (deterministic
+            policies, epsilon 0, no writes; a not-allowed proposal is retried with noise; a run that
+            ends where it started fails the episode).
+        low_buffer / high_buffer: replay buffers (``extend``) for the low and high transitions.
+        her: a :class:`~lrgp_torchrl.data.HindsightExperienceReplay` over the B envs, or None
+            (low transitions are then written as they are, every step).
+        estimator / one_run_pairs: of :func:`~lrgp_torchrl.data.high_level_transitions`.
+        penalty: reward of penalised proposals; default ``-(Hh + 1)`` (thesis).
+        episodes_per_batch: the iterator yields once at least this many episodes finished.
+        total_episodes: stop after this many episodes (-1: never).
+        reset_finished: reset finished envs in place (training); False runs each env once.
+        seed: seed of the collector's own generator (epsilon decisions and test noise).
+    """
+
+    def __init__(
+        self,
+        env: GoalEnv,
+        high,
+        low,
+        reachability,
+        visited_goals=None,
+        *,
+        low_horizon: int,
+        high_horizon: int,
+        run_limit: str = "actions",
+        train: bool = True,
+        low_buffer=None,
+        high_buffer=None,
+        her=None,
+        estimator: str = "monte_carlo",
+        one_run_pairs: bool = True,
+        penalty: float | None = None,
+        episodes_per_batch: int = 1,
+        total_episodes: int = -1,
+        reset_finished: bool = True,
+        seed: int | None = None,
+    ):
+        super().__init__()
+        if env.batch_dims != 1:
+            raise ValueError(f"HierarchicalCollector needs an env with batch_size [B], got {tuple(env.batch_size)}")
+        if low_horizon < 1 or high_horizon < 1:
+            raise ValueError(f"horizons must be >= 1, got low_horizon={low_horizon}, high_horizon={high_horizon}")
+        if run_limit not in ("actions", "forward"):
+            raise ValueError(f"run_limit must be 'actions' or 'forward', got {run_limit!r}")
+        if run_limit == "forward" and env.forward_action is None:
+            raise ValueError(f"run_limit='forward' needs an env with a forward action; {type(env).__name__} has none")
+        self.trajs_per_batch = None
+        self.replay_write_mode = None
+        self.env, self.high, self.low = env, high, low
+        self.reachability, self.visited_goals = reachability, visited_goals
+        self.low_horizon, self.high_horizon, self.run_limit = low_horizon, high_horizon, run_limit
+        self.train = train
+        self.low_buffer, self.high_buffer, self.her = low_buffer, high_buffer, her
+        self.estimator, self.one_run_pairs = estimator, one_run_pairs
+        self.penalty = float(-(high_horizon + 1) if penalty is None else penalty)
+        self.episodes_per_batch, self.total_episodes = episodes_per_batch, total_episodes
+        self.reset_finished = reset_finished
+        #: epsilon of the reachability and visited-goal look-ups (the thesis's epsilon-greedy True)
+        self.epsilon = 0.0
+        self.device = env.device
+        self.generator = torch.Generator(device=self.device)
+        if seed is not None:
+            self.generator.manual_seed(seed)
+        self.goal_space = env.goal_space
+        self.goal_achieved: Callable = env.goal_achieved
+        # reachability keys: the full state for discrete spaces, sgm(s) for continuous ones (eq. A.1)
+        self._reach_key = "observation" if env.state_space.discrete else "achieved_goal"
+        self.episodes = 0
+        self.env_steps = 0
+        self._td = None  # current observation tensordict of the env
+
+    # ------------------------------------------------------------------------------------------
+    # state
+    def _init_state(self):
+        env, B, dev = self.env, self.env.batch_size[0], self.device
+        ds = env.observation_spec["observation"].shape[-1]
+        dg = env.observation_spec["desired_goal"].shape[-1]
+        run_cap = self.low_horizon if self.run_limit == "actions" else 2 * self.low_horizon
+        self.stack = GoalStack(B, self.high_horizon + 1, dg, device=dev)
+        z = lambda *s, dtype=torch.long: torch.zeros(*s, dtype=dtype, device=dev)  # noqa: E731
+        self.s = {
+            "alive": z(B, dtype=torch.bool), "in_run": z(B, dtype=torch.bool),
+            "proposals": z(B), "steps": z(B), "runs": z(B), "run_successes": z(B),
+            "run_len": z(B), "run_forward": z(B),
+            "run_obs": z(B, run_cap + 1, ds, dtype=torch.float32),
+            "run_ag": z(B, run_cap + 1, dg, dtype=torch.float32),
+            "n_endpoints": z(B),  # number of runs kept as endpoints (runs that moved the agent)
+            "end_obs": z(B, env.max_episode_steps + 1, ds, dtype=torch.float32),
+            "end_ag": z(B, env.max_episode_steps + 1, dg, dtype=torch.float32),
+            "noise": z(B, dtype=torch.bool),  # evaluation: add noise to the next proposal
+        }
+        self._rows = torch.arange(B, device=dev)
+        self._td = env.reset()
+        self._start_episodes(torch.ones(B, dtype=torch.bool, device=dev))
+
+    def _start_episodes(self, mask: torch.Tensor):
+        s, td = self.s, self._td
+        self.stack.reset(td["desired_goal"], mask)
+        for k in ("proposals", "steps", "runs", "run_successes", "n_endpoints"):
+            s[k] = torch.where(mask, torch.zeros_like(s[k]), s[k])
+        s["in_run"] = s["in_run"] & ~mask
+        s["alive"] = s["alive"] | mask
+        s["noise"] = s["noise"] & ~mask
+        m = mask.view(-1, 1)
+        s["end_obs"][:, 0] = torch.where(m, td["observation"], s["end_obs"][:, 0])
+        s["end_ag"][:, 0] = torch.where(m, td["achieved_goal"], s["end_ag"][:, 0])
+
+    # ------------------------------------------------------------------------------------------
+    # 1. decide
+    def _decide(self, failed: torch.Tensor):
+        s, td = self.s, self._td
+        obs, ag = td["observation"], td["achieved_goal"]
+        eps = self.epsilon if self.train else 0.0
+        penalties = []
+        for _ in range(self.high_horizon + 2):
+            need = s["alive"] & ~s["in_run"] & ~failed
+            if not bool(need.any()):
+                break
+            top = self.stack.top()
+            reachable = self.reachability.query(td[self._reach_key], top, epsilon=eps, generator=self.generator)
+            self._start_runs(need & reachable)
+            ask = need & ~reachable
+            if not bool(ask.any()):
+                break
+            s["proposals"] = s["proposals"] + ask.long()
+            over = ask & (s["proposals"] > self.high_horizon)
+            failed |= over
+            ask = ask & ~over
+            if not bool(ask.any()):
+                continue
+            goal = self.high.propose(TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1]),
+                                     explore=self.train)
+            if not self.train:
+                goal = torch.where(s["noise"].unsqueeze(-1), self._noisy(goal), goal)
+            same_as_top = self.goal_achieved(goal, top)
+            achieved_now = self.goal_achieved(ag, goal)
+            allowed = (self.visited_goals.query(goal, epsilon=eps, generator=self.generator)
+                       if self.visited_goals is not None else torch.ones_like(ask))
+            bad = ask & (same_as_top | achieved_now | ~allowed)
+            if not self.train:
+                s["noise"] = torch.where(ask, ~allowed, s["noise"])
+            if self.train and self.high_buffer is not None and bool(bad.any()):
+                penalties.append(penalty_transitions(obs[bad], goal[bad], top[bad], self.penalty))
+            self.stack.push(goal, ask & ~bad)
+        if penalties:
+            self._write_high(torch.cat(penalties))
+        return failed
+
+    def _noisy(self, goal):
+        """Evaluation-time retry of a not-allowed proposal (the author's integer noise in {-1, 0, 1}
+        per dimension; for continuous spaces uniform noise of one tolerance)."""
+        sp = self.goal_space
+        if sp.discrete:
+            noise = torch.randint(-1, 2, goal.shape, generator=self.generator, device=goal.device).float()
+        else:
+            noise = (torch.rand(goal.shape, generator=self.generator, device=goal.device) * 2 - 1) * sp.tolerance
+        return sp.to_point(goal + noise)
+
+    def _start_runs(self, mask):
+        s, td = self.s, self._td
+        s["in_run"] = s["in_run"] | mask
+        s["run_len"] = torch.where(mask, torch.zeros_like(s["run_len"]), s["run_len"])
+        s["run_forward"] = torch.where(mask, torch.zeros_like(s["run_forward"]), s["run_forward"])
+        m = mask.view(-1, 1)
+        s["run_obs"][:, 0] = torch.where(m, td["observation"], s["run_obs"][:, 0])
+        s["run_ag"][:, 0] = torch.where(m, td["achieved_goal"], s["run_ag"][:, 0])
+
+    # ------------------------------------------------------------------------------------------
+    # 2. act and 3. bookkeep
+    def _tick(self) -> TensorDictBase | None:
+        s = self.s
+        failed = torch.zeros_like(s["alive"])
+        failed = self._decide(failed)
+        acting = s["alive"] & s["in_run"] & ~failed
+        td = self._td
+        top = self.stack.top()
+        obs, ag = td["observation"], td["achieved_goal"]
+        B = obs.shape[0]
+        low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
+        action = low_td["action"]
+        nxt = self.env.step(TensorDict(action=action, batch_size=[B], device=self.device))["next"]
+        next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
+        env_terminated = nxt["terminated"].squeeze(-1) & acting
+        env_truncated = nxt["truncated"].squeeze(-1) & acting
+        reached = self.goal_achieved(next_ag, top) & acting
+        if self.train:
+            self.env_steps += int(acting.sum())
+
+        # runs
+        s["steps"] = s["steps"] + acting.long()
+        s["run_len"] = s["run_len"] + acting.long()
+        if self.run_limit == "forward":
+            s["run_forward"] = s["run_forward"] + (acting & (action == self.env.forward_action)).long()
+            limit = (s["run_forward"] >= self.low_horizon) | (s["run_len"] >= 2 * self.low_horizon)
+        else:
+            limit = s["run_len"] >= self.low_horizon
+        idx = s["run_len"].clamp(max=s["run_obs"].shape[1] - 1)
+        s["run_obs"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_obs, s["run_obs"][self._rows, idx])
+        s["run_ag"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_ag, s["run_ag"][self._rows, idx])
+        run_end = acting & (reached | limit | env_terminated | env_truncated)
+        moved = ~self.goal_achieved(s["run_ag"][:, 0], next_ag)
+        stuck = torch.zeros_like(run_end)
+        if bool(run_end.any()):
+            s["runs"] = s["runs"] + run_end.long()
+            s["run_successes"] = s["run_successes"] + (run_end & reached).long()
+            keep = run_end & moved
+            s["n_endpoints"] = s["n_endpoints"] + keep.long()
+            n = s["n_endpoints"].clamp(max=s["end_obs"].shape[1] - 1)
+            s["end_obs"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_obs, s["end_obs"][self._rows, n])
+            s["end_ag"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_ag, s["end_ag"][self._rows, n])
+            if self.train:
+                self._learn_reachability(run_end)
+            self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
+            s["in_run"] = s["in_run"] & ~run_end
+            if not self.train:
+                stuck = run_end & ~moved
+        if self.train and self.visited_goals is not None:
+            self.visited_goals.add(next_ag[acting])
+
+        success = acting & ((self.stack.depth == 0) | env_terminated)
+        ended = (s["alive"] & failed) | success | env_truncated | stuck
+        low_step = None
+        if self.train:
+            low_step = TensorDict(
+                observation=obs, achieved_goal=ag, desired_goal=top, action=action,
+                next=TensorDict(observation=next_obs, achieved_goal=next_ag, desired_goal=top,
+                                reward=reached.float().unsqueeze(-1) - 1.0, terminated=reached.unsqueeze(-1),
+                                truncated=env_truncated.unsqueeze(-1),
+                                done=(reached | env_truncated).unsqueeze(-1), batch_size=[B]),
+                batch_size=[B],
+            )
+            self._write_low(low_step, acting, ended)
+        self._td = nxt.select("observation", "achieved_goal", "desired_goal")
+        if not bool(ended.any()):
+            return None
+        stats = TensorDict(
+            success=success[ended], proposals=s["proposals"][ended], steps=s["steps"][ended],
+            runs=s["runs"][ended], run_successes=s["run_successes"][ended],
+            max_proposals=failed[ended] & ~success[ended], stuck=stuck[ended] & ~success[ended],
+            time_limit=env_truncated[ended] & ~success[ended], batch_size=[int(ended.sum())],
+        )
+        if self.train:
+            self._expand_high(ended)
+        self.episodes += stats.shape[0]
+        s["alive"] = s["alive"] & ~ended
+        if self.reset_finished:
+            reset_td = self.env.reset(TensorDict(_reset=ended.unsqueeze(-1), batch_size=[B], device=self.device))
+            self._td = reset_td.select("observation", "achieved_goal", "desired_goal")
+            self._start_episodes(ended)
+        return stats
+
+    def _learn_reachability(self, run_end):
+        s = self.s
+        states, goals = run_reachable_pairs(
+            s["run_obs" if self._reach_key == "observation" else "run_ag"][run_end], s["run_ag"][run_end],
+            s["run_len"][run_end])
+        self.reachability.add(states, goals)
+
+    def _write_low(self, low_step, acting, ended):
+        if self.low_buffer is None:
+            return
+        if self.her is not None:
+            out = self.her.add(low_step, episode_end=ended, valid=acting)
+        else:
+            out = low_step[acting]
+        if out.batch_size[0]:
+            self.low_buffer.extend(out)
+
+    def _expand_high(self, ended):
+        if self.high_buffer is None:
+            return
+        s = self.s
+        endpoints = TensorDict(observation=s["end_obs"][ended], achieved_goal=s["end_ag"][ended],
+                               batch_size=[int(ended.sum()), s["end_obs"].shape[1]])
+        out = batched_high_level_transitions(endpoints, s["n_endpoints"][ended], estimator=self.estimator,
+                                             one_run_pairs=self.one_run_pairs)
+        if out.batch_size[0]:
+            self._write_high(out)
+
+    def _write_high(self, td: TensorDictBase):
+        td.set("action", self.high.goal_to_action(td["action"]))
+        self.high_buffer.extend(td)
+
+    # ------------------------------------------------------------------------------------------
+    # BaseCollector API
+    def rollout_episodes(self) -> TensorDictBase:
+        """Run each of the B envs for exactly one episode (no reset of finished envs) and return
+        the B episodes' statistics (evaluation)."""
+        keep, self.reset_finished = self.reset_finished, False
+        try:
+            self._init_state()
+            out = []
+            while bool(self.s["alive"].any()):
+                stats = self._tick()
+                if stats is not None:
+                    out.append(stats)
+            return torch.cat(out)
+        finally:
+            self.reset_finished = keep
+
+    def iterator(self) -> Iterator[TensorDictBase]:
+        if self._td is None:
+            self._init_state()
+        pending = []
+        n = 0
+        while self.total_episodes < 0 or self.episodes < self.total_episodes:
+            stats = self._tick()
+            if stats is None:
+                continue
+            pending.append(stats)
+            n += stats.shape[0]
+            if n >= self.episodes_per_batch:
+                yield torch.cat(pending)
+                pending, n = [], 0
+        if pending:
+            yield torch.cat(pending)
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        self.generator.manual_seed(seed)
+        return self.env.set_seed(seed, static_seed=static_seed)
+
+    def state_dict(self) -> OrderedDict:
+        out = OrderedDict(episodes=self.episodes, env_steps=self.env_steps, generator=self.generator.get_state(),
+                          env_rng=self.env.rng.get_state())
+        if self._td is not None:
+            out.update(s={k: v.clone() for k, v in self.s.items()}, stack=self.stack.state_dict(),
+                       td=self._td.clone(), env_state=self.env.state_dict_extra()
+                       if hasattr(self.env, "state_dict_extra") else None)
+        if self.her is not None:
+            out["her"] = self.her.state_dict()
+        return out
+
+    def load_state_dict(self, state_dict: OrderedDict) -> None:
+        self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
+        self.generator.set_state(state_dict["generator"])
+        self.env.rng.set_state(state_dict["env_rng"])
+        if self.her is not None and "her" in state_dict:
+            self.her.load_state_dict(state_dict["her"])
+
+    def shutdown(self, timeout: float | None = None, close_env: bool = True, raise_on_error: bool = True) -> None:
+        if close_env and not self.env.is_closed:
+            self.env.close(raise_if_closed=False)
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(B={self.env.batch_size[0]}, Hl={self.low_horizon}, Hh={self.high_horizon}, "
+                f"run_limit={self.run_limit!r}, train={self.train})")

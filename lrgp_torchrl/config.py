@@ -1,0 +1,305 @@
+"""Structured configs (dataclasses registered in Hydra's ConfigStore) and their validation.
+
+The YAML files under ``conf/`` extend these schemas, so a wrong key or type fails when Hydra
+composes the config, and :func:`validate` rejects wrong values (a negative horizon, an unknown
+estimator, an agent that cannot act in the env's action space) before anything is built.
+Defaults are the thesis's (Appendix A); the author's code's choices are overrides
+(``reference/original-implementation.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from omegaconf import MISSING
+
+__all__ = ["Config", "validate", "register_configs", "ConfigError"]
+
+ALGORITHMS = ("lrgp", "ddqn", "ddqn_her", "sac", "sac_her")
+AGENTS = ("ddqn", "sac", "td3", "ddpg")
+DISCRETE_ACTION_AGENTS = ("ddqn",)
+CONTINUOUS_ACTION_AGENTS = ("sac", "td3", "ddpg")
+
+
+class ConfigError(ValueError):
+    """A config value is wrong; the message names the key."""
+
+
+@dataclass
+class EnvConfig:
+    name: str = MISSING
+    #: grid envs: interior size N; None for envs without one
+    size: Optional[int] = None
+    #: time limit; None: the env's default (8N for grids, 200 for Pendulum)
+    max_steps: Optional[int] = None
+    #: further keyword arguments of the env (see lrgp_torchrl.envs)
+    kwargs: dict = field(default_factory=dict)
+    # per-env learning parameters (thesis Tables A.3 and A.5), read by the algorithm configs
+    episodes: int = 5000
+    gamma: float = 1.0
+    low_horizon: int = 4
+    high_horizon: int = 15
+    run_limit: str = "actions"
+    visited_goals: bool = False
+
+
+@dataclass
+class AgentConfig:
+    algorithm: str = MISSING
+    gamma: float = 1.0
+    tau: float = 0.005
+    hidden: list = field(default_factory=lambda: [128, 128, 128, 128])
+    lr: float = 3e-4
+    #: SAC entropy weight (thesis: fixed 1)
+    alpha: float = 1.0
+    fixed_alpha: bool = True
+    buffer_size: int = 500_000
+    batch_size: int = 256
+    #: network updates per training episode
+    updates_per_episode: int = 5
+    compile: bool = False
+    #: extra keyword arguments of the agent factory (e.g. exploration noise of TD3/DDPG)
+    kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class AgentsConfig:
+    high: AgentConfig = field(default_factory=AgentConfig)
+    low: AgentConfig = field(default_factory=AgentConfig)
+
+
+@dataclass
+class LRGPConfig:
+    low_horizon: int = 4
+    high_horizon: int = 15
+    #: "actions" (thesis: a run is at most Hl actions) or "forward" (author: Hl forward moves, 2 Hl actions)
+    run_limit: str = "actions"
+    estimator: str = "monte_carlo"
+    #: add the one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1), -1) of the thesis (original: off)
+    one_run_pairs: bool = True
+    reachability: str = "table"
+    #: capacity of a continuous (tolerance) reachability table (thesis: 1e5)
+    reachability_capacity: int = 100_000
+    visited_goals: bool = False
+    #: reward of penalised proposals; None: -(Hh + 1) (thesis; original: -Hh)
+    penalty: Optional[float] = None
+    #: MLP reachability: classifier updates per episode
+    reachability_updates: int = 5
+
+
+@dataclass
+class HERConfig:
+    enabled: bool = True
+    strategy: str = "future"
+    #: relabelled goals per real transition (thesis: one-to-one)
+    n_relabel: int = 1
+
+
+@dataclass
+class ExplorationConfig:
+    #: "exponential" (the author's eps = end + (start - end) * decay**episode) or "linear"
+    schedule: str = "exponential"
+    start: float = 0.65
+    end: float = 0.1
+    decay: float = 0.9994
+    #: "linear": [[episode, eps], ...] points
+    points: list = field(default_factory=lambda: [[0, 1.0], [2000, 0.1]])
+
+
+@dataclass
+class TrainConfig:
+    episodes: int = 5000
+    #: parallel training episodes (B)
+    num_envs: int = 1
+    checkpoint_every: int = 1000
+    #: "auto": a progress bar on a terminal, plain lines otherwise; "bar", "lines", "none"
+    progress: str = "auto"
+    log_every: int = 50
+
+
+@dataclass
+class EvalConfig:
+    #: evaluate every this many training episodes (0: only at the end)
+    every: int = 50
+    episodes: int = 50
+    #: the eval env's seed is seed + seed_offset
+    seed_offset: int = 10_000
+
+
+@dataclass
+class LoggerConfig:
+    #: "csv", "tensorboard", "wandb" or "none"
+    backend: str = "csv"
+    project: str = "lrgp_torchrl"
+    kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class Config:
+    algorithm: str = "lrgp"
+    seed: int = 0
+    device: str = "cpu"
+    #: a run directory to resume
+    resume: Optional[str] = None
+    threads: int = 1
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentsConfig = field(default_factory=AgentsConfig)
+    lrgp: LRGPConfig = field(default_factory=LRGPConfig)
+    her: HERConfig = field(default_factory=HERConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def register_configs() -> None:
+    """Register the schema as ``config_schema`` (conf/config.yaml extends it)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+    cs.store(group="agent.high", name="agent_schema", node=AgentConfig, package="agent.high")
+    cs.store(group="agent.low", name="agent_schema", node=AgentConfig, package="agent.low")
+
+
+def _fail(key: str, msg: str):
+    raise ConfigError(f"config error at '{key}': {msg}")
+
+
+def _choice(key, value, options):
+    if value not in options:
+        _fail(key, f"{value!r} is not one of {list(options)}")
+
+
+def _positive(key, value, allow_zero=False):
+    if value is None or value < 0 or (value == 0 and not allow_zero):
+        _fail(key, f"must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+def validate(cfg) -> None:
+    """Check the values of a composed config (types were checked by the schema).
+
+    Raises :class:`ConfigError` naming the first offending key. Needs the env registry only
+    (nothing is built)."""
+    from .envs import ENVS
+
+    _choice("algorithm", cfg.algorithm, ALGORITHMS)
+    _choice("env.name", cfg.env.name, sorted(ENVS))
+    if cfg.env.size is not None and cfg.env.size < 2:
+        _fail("env.size", f"must be >= 2, got {cfg.env.size}")
+    if cfg.env.max_steps is not None:
+        _positive("env.max_steps", cfg.env.max_steps)
+    if not (cfg.device == "cpu" or str(cfg.device).startswith("cuda")):
+        _fail("device", f"must be 'cpu' or 'cuda[:N]', got {cfg.device!r}")
+    _positive("threads", cfg.threads)
+    _positive("train.episodes", cfg.train.episodes)
+    _positive("train.num_envs", cfg.train.num_envs)
+    _positive("train.checkpoint_every", cfg.train.checkpoint_every, allow_zero=True)
+    _choice("train.progress", cfg.train.progress, ("auto", "bar", "lines", "none"))
+    _positive("eval.every", cfg.eval.every, allow_zero=True)
+    _positive("eval.episodes", cfg.eval.episodes)
+    _choice("logger.backend", cfg.logger.backend, ("csv", "tensorboard", "wandb", "none"))
+    ex = cfg.exploration
+    _choice("exploration.schedule", ex.schedule, ("exponential", "linear"))
+    for k in ("start", "end"):
+        if not 0.0 <= getattr(ex, k) <= 1.0:
+            _fail(f"exploration.{k}", f"must be in [0, 1], got {getattr(ex, k)}")
+    if not 0.0 < ex.decay <= 1.0:
+        _fail("exploration.decay", f"must be in (0, 1], got {ex.decay}")
+    for level in ("high", "low"):
+        a = cfg.agent[level]
+        p = f"agent.{level}"
+        _choice(f"{p}.algorithm", a.algorithm, AGENTS)
+        if not 0.0 <= a.gamma <= 1.0:
+            _fail(f"{p}.gamma", f"must be in [0, 1], got {a.gamma}")
+        if not 0.0 < a.tau <= 1.0:
+            _fail(f"{p}.tau", f"must be in (0, 1], got {a.tau}")
+        _positive(f"{p}.lr", a.lr)
+        _positive(f"{p}.buffer_size", a.buffer_size)
+        _positive(f"{p}.batch_size", a.batch_size)
+        _positive(f"{p}.updates_per_episode", a.updates_per_episode, allow_zero=True)
+        if not a.hidden or any((not isinstance(h, int)) or h < 1 for h in a.hidden):
+            _fail(f"{p}.hidden", f"must be a non-empty list of positive ints, got {list(a.hidden)}")
+    h = cfg.her
+    _choice("her.strategy", h.strategy, ("future", "final", "episode"))
+    _positive("her.n_relabel", h.n_relabel)
+    if cfg.algorithm == "lrgp":
+        lr = cfg.lrgp
+        _positive("lrgp.low_horizon", lr.low_horizon)
+        _positive("lrgp.high_horizon", lr.high_horizon)
+        _choice("lrgp.run_limit", lr.run_limit, ("actions", "forward"))
+        _choice("lrgp.estimator", lr.estimator, ("monte_carlo", "bellman"))
+        _choice("lrgp.reachability", lr.reachability, ("table", "mlp"))
+        _positive("lrgp.reachability_capacity", lr.reachability_capacity)
+
+
+def check_agents_fit_env(cfg, env) -> None:
+    """The low (or flat) agent must act in the env's action space; the high agent proposes goals
+    (any algorithm can: continuous ones through discretisation, ddqn over the cells of a
+    discrete goal space only)."""
+    from torchrl.data import Categorical, OneHot
+
+    discrete_actions = isinstance(env.action_spec, (Categorical, OneHot))
+    low = cfg.agent.low.algorithm
+    key = "agent.low.algorithm"
+    if discrete_actions and low not in DISCRETE_ACTION_AGENTS:
+        _fail(key, f"{low!r} cannot act in {cfg.env.name}'s discrete action space; use one of {list(DISCRETE_ACTION_AGENTS)}")
+    if not discrete_actions and low not in CONTINUOUS_ACTION_AGENTS:
+        _fail(key, f"{low!r} cannot act in {cfg.env.name}'s continuous action space; use one of {list(CONTINUOUS_ACTION_AGENTS)}")
+    if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not env.goal_space.discrete:
+        _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {cfg.env.name}'s goal space is continuous")
+
+
+def validate_all(cfg, choices: dict | None = None) -> None:
+    """:func:`validate`, then the checks that need the env (built once, unbatched, cheaply):
+    its options, and that each agent can act in its action space."""
+    validate(cfg)
+    flat = cfg.algorithm.removesuffix("_her")
+    if cfg.algorithm != "lrgp" and cfg.agent.low.algorithm != flat:
+        _fail("agent.low.algorithm", f"algo={cfg.algorithm} trains the flat agent agent.low, which must be "
+                                     f"{flat!r}, got {cfg.agent.low.algorithm!r}")
+    if choices:
+        for level in ("high", "low"):
+            chosen = choices.get(f"agent.{level}")
+            if chosen is not None and chosen != cfg.agent[level].algorithm:
+                _fail(f"agent.{level}", f"selected {chosen!r} but its config says algorithm "
+                                        f"{cfg.agent[level].algorithm!r}")
+    from .envs import make_env
+    from .training.builders import env_kwargs
+
+    try:
+        env = make_env(cfg.env.name, batch_size=(1,), seed=0, **env_kwargs(cfg))
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"config error at 'env': {err}") from err
+    check_agents_fit_env(cfg, env)
+    env.close(raise_if_closed=False)
+
+
+def resolve_resume(cfg, output_dir: str, overrides: list[str]):
+    """The config and run directory of this invocation. Without ``resume``: ``cfg`` and Hydra's
+    output dir. With ``resume=<run dir>``: the saved config of that run, with this command's
+    plain ``key=value`` overrides applied (e.g. ``train.episodes=20000``), and that run dir."""
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    if not cfg.resume:
+        return cfg, output_dir
+    run_dir = Path(cfg.resume)
+    saved = run_dir / "config.yaml"
+    if not saved.is_file() or not (run_dir / "checkpoints" / "last.pt").is_file():
+        raise FileNotFoundError(f"resume={cfg.resume!r}: not a run directory with config.yaml and "
+                                f"checkpoints/last.pt")
+    from .envs import ENVS  # noqa: F401  (registry import keeps validation errors uniform)
+
+    keep = []
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        if key == "resume":
+            continue
+        if "." not in key and key in ("env", "algo", "logger") or key in ("agent.high", "agent.low"):
+            _fail(key, f"a resumed run keeps its config groups; '{o}' cannot change them")
+        keep.append(o.lstrip("+"))
+    merged = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved), OmegaConf.from_dotlist(keep))
+    merged.resume = str(run_dir)
+    return merged, str(run_dir)

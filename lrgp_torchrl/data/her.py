@@ -1,0 +1,375 @@
+"""Hindsight Experience Replay (HER; thesis Section 2.3.2, Algorithm 2.4), relabelling at write time.
+
+For every transition ``(s_t, a_t, r_t, s'_t, g)`` of a finished episode of length T, HER adds a
+*hindsight transition* whose goal is the achieved goal of the next state of a transition of the
+same episode, ``g'_t = sgm(s'_f)``, and whose reward is recomputed as if that goal had been
+asked for. Strategies (the names of Andrychowicz et al. and of Stable-Baselines3):
+``"future"`` (``f`` uniform in ``[t, T-1]``: Algorithm 2.4, the thesis's choice), ``"final"``
+(``f = T-1``) and ``"episode"`` (``f`` uniform in ``[0, T-1]``). For a relabelled transition,
+``next.reward`` is 0 if ``goal_achieved(next.achieved_goal, g')`` else -1 (the sparse -1/0
+reward of our envs), ``next.terminated`` is that same ``achieved`` (reaching the goal ends the
+task; the author's code, like SB3, kept the original done flag, and then with gamma = 1 nothing
+pins a critic's value at a relabelled goal), ``next.done = terminated | truncated``, and a time
+limit (``truncated``) is kept as it was: a timeout is not a terminal state.
+
+Relabelling happens when an episode is *written*, not when a batch is sampled:
+
+- an episode is complete when it is written, so every "future" goal exists and is known to be
+  of the same episode, with no per-sample search of episode boundaries in a flat storage;
+- what the buffer holds are plain transitions, which any stock TorchRL loss (DQNLoss, SACLoss,
+  ...) and any stock sampler read as they are;
+- the price is memory: the buffer holds ``(1 + n_relabel)`` rows per environment step, and the
+  relabelled goals are drawn once per transition rather than afresh at every sample.
+
+Three layers, each built on the previous one:
+
+- :func:`her_relabel`: a pure, vectorised function from padded episodes ``[E, L]`` to the
+  originals plus ``n_relabel`` relabelled copies of each valid transition (``[M]``);
+- :class:`HindsightExperienceReplay`: assembles the episodes of B parallel envs from a stream
+  of steps or collector rollouts (never mixing envs), and relabels each one when it ends;
+- :class:`HERTransform`: the same as a write-side replay-buffer transform, so that
+  ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HERTransform(...))`` fed with stock
+  :class:`~torchrl.collectors.Collector` batches writes originals + relabelled transitions.
+
+Relation to ``torchrl.data.HERReplayBuffer`` (read in the installed torchrl 0.15 source,
+``torchrl/data/replay_buffers/her.py``): it relabels at *sample* time a fraction ``her_ratio``
+of each batch; it sets the goal (root and ``next``) and the reward from ``reward_fn`` but leaves
+``terminated``/``done`` as stored; its goals come from ``achieved_goal_key``, by default the root
+(pre-step) ``"achieved_goal"`` of the chosen transition, not the next state's (so "future" with
+``f = t`` gives the goal the transition started from); and it finds episodes only from the
+done flags of a 1-D storage in write order (it raises for ``ndim != 1`` and does not read
+trajectory ids), so when the flattened batches of parallel envs are written, an unfinished
+episode of one env is contiguous with rows of the other envs and its "episode" range runs
+across them. (Checked by running it: with two interleaved envs, goals of env 0's transitions
+are drawn from env 1's rows.)
+
+Stable-Baselines3's ``HerReplayBuffer`` (``stable_baselines3/her/her_replay_buffer.py``),
+whose semantics users expect: strategies future/final/episode, "future" inclusive of the
+current transition (``randint(t, T)``), goals from ``next_observations["achieved_goal"]``,
+``n_sampled_goal`` virtual transitions per real one (at sample time: a fraction
+``1 - 1 / (n_sampled_goal + 1)`` of each batch, from complete episodes only), episodes stored
+per env (a ``[buffer_size, n_envs]`` layout), and timeouts handled (``handle_timeout_termination``: a
+time-limit ``done`` does not stop bootstrapping); it keeps a relabelled transition's original
+done flag, where we recompute ``terminated``.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs.transforms import Transform
+
+__all__ = ["her_relabel", "HindsightExperienceReplay", "HERTransform", "HER_STRATEGIES"]
+
+#: goal-selection strategies (Andrychowicz et al. 2017; SB3's names)
+HER_STRATEGIES = ("future", "final", "episode")
+
+GoalAchieved = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def _check_strategy(strategy: str, n_relabel: int) -> None:
+    if strategy not in HER_STRATEGIES:
+        raise ValueError(f"unknown HER strategy {strategy!r}; choose one of {list(HER_STRATEGIES)}")
+    if not isinstance(n_relabel, int) or isinstance(n_relabel, bool) or n_relabel < 0:
+        raise ValueError(f"n_relabel must be a non-negative integer, got {n_relabel!r}")
+
+
+def her_relabel(
+    episodes: TensorDictBase,
+    lengths: torch.Tensor,
+    goal_achieved: GoalAchieved,
+    strategy: str = "future",
+    n_relabel: int = 1,
+    generator: torch.Generator | None = None,
+) -> TensorDictBase:
+    """Originals plus hindsight transitions of padded episodes (thesis Algorithm 2.4).
+
+    Args:
+        episodes: ``[E, L]``, one episode per row, row ``e`` valid for ``t < lengths[e]``; needs
+            ``desired_goal`` and ``("next", "achieved_goal")``; every other entry is carried along.
+        lengths: ``[E]`` integer episode lengths in ``[0, L]``.
+        goal_achieved: vectorised ``(achieved_goal [..., G], desired_goal [..., G]) -> bool [...]``
+            (e.g. ``env.goal_achieved``).
+        strategy: ``"future"`` (f uniform in ``[t, T-1]``), ``"final"`` (f = T-1) or
+            ``"episode"`` (f uniform in ``[0, T-1]``).
+        n_relabel: hindsight copies per transition (the HER ratio; 0 gives the originals only).
+        generator: random source of the goal indices (default: torch's global one).
+
+    Returns:
+        ``[M]`` with ``M = (1 + n_relabel) * lengths.sum()``: the valid originals (row-major:
+        episode, then step) unchanged, then ``n_relabel`` blocks of relabelled copies in the same
+        order; the new goal is ``next.achieved_goal`` at step f of the same episode and replaces
+        ``desired_goal`` at the root and under ``next``; ``next.reward`` (0 achieved / -1),
+        ``next.terminated`` (achieved) and ``next.done`` (terminated | truncated) are recomputed.
+        A bool entry ``relabelled`` [M] tells the copies from the originals.
+    """
+    if not isinstance(episodes, TensorDictBase):
+        raise TypeError(f"her_relabel: episodes must be a TensorDict, got {type(episodes).__name__}")
+    if episodes.batch_dims != 2:
+        raise ValueError(f"her_relabel: episodes must have batch size [E, L], got {list(episodes.batch_size)}")
+    _check_strategy(strategy, n_relabel)
+    E, L = episodes.batch_size
+    device = episodes.device
+    lengths = torch.as_tensor(lengths)
+    if lengths.shape != (E,) or lengths.is_floating_point() or lengths.dtype == torch.bool:
+        raise ValueError(f"her_relabel: lengths must be an integer tensor of shape [{E}], got "
+                         f"{lengths.dtype} {list(lengths.shape)}")
+    lengths = lengths.to(device=device, dtype=torch.long)
+    if ((lengths < 0) | (lengths > L)).any():
+        raise ValueError(f"her_relabel: lengths must lie in [0, {L}], got {lengths.tolist()}")
+    for key in ("desired_goal", ("next", "achieved_goal")):
+        if key not in episodes.keys(include_nested=True):
+            raise KeyError(f"her_relabel: episodes have no entry {key!r}")
+
+    # valid (episode, step) pairs, row-major like a boolean mask
+    steps = torch.arange(L, device=device)
+    ep, t = (steps < lengths.unsqueeze(-1)).nonzero(as_tuple=True)
+    n = ep.numel()
+    originals = episodes[ep, t]
+    originals.set("relabelled", torch.zeros(n, dtype=torch.bool, device=device))
+    if n_relabel == 0:
+        return originals
+
+    # n_relabel draws per transition, vectorised (block k = copy k)
+    ep_r, t_r = ep.repeat(n_relabel), t.repeat(n_relabel)
+    length = lengths[ep_r]
+    if strategy == "final":
+        f = length - 1
+    else:
+        u = torch.rand(ep_r.shape, generator=generator, dtype=torch.float64,
+                       device=generator.device if generator is not None else device).to(device)
+        low = t_r if strategy == "future" else torch.zeros_like(t_r)
+        f = torch.minimum(low + (u * (length - low)).long(), length - 1)
+    new_goal = episodes.get(("next", "achieved_goal"))[ep_r, f]
+
+    copies = episodes[ep_r, t_r]
+    m = ep_r.numel()  # (TensorDict.numel() is 1 for an empty batch)
+    copies.set("desired_goal", new_goal.to(copies.get("desired_goal").dtype))
+    copies.set(("next", "desired_goal"), new_goal.to(copies.get("desired_goal").dtype))
+    if m:
+        achieved = goal_achieved(copies.get(("next", "achieved_goal")), new_goal)
+        achieved = torch.as_tensor(achieved, device=device)
+        if achieved.numel() != m or (achieved.ndim > 1 and achieved.shape[0] != m):
+            raise ValueError(f"her_relabel: goal_achieved returned shape {list(achieved.shape)} for {m} goals; "
+                             f"expected [{m}] (achieved_goal {list(new_goal.shape)})")
+        achieved = achieved.reshape(m).to(torch.bool)
+    else:  # a user's goal_achieved need not handle empty inputs
+        achieved = torch.zeros(0, dtype=torch.bool, device=device)
+
+    def _like(key, value, dtype):
+        old = copies.get(key, None)
+        shape = old.shape if old is not None and old.numel() == m else (m, 1)
+        return value.reshape(shape).to(old.dtype if old is not None else dtype)
+
+    reward = torch.where(achieved, 0.0, -1.0)
+    copies.set(("next", "reward"), _like(("next", "reward"), reward, torch.float32))
+    terminated = _like(("next", "terminated"), achieved, torch.bool)
+    copies.set(("next", "terminated"), terminated)
+    truncated = copies.get(("next", "truncated"), None)
+    done = terminated.bool() | truncated.reshape(terminated.shape).bool() if truncated is not None else terminated.bool()
+    copies.set(("next", "done"), _like(("next", "done"), done, torch.bool))
+    copies.set("relabelled", torch.ones(m, dtype=torch.bool, device=device))
+    return torch.cat([originals, copies], 0)
+
+
+class HindsightExperienceReplay:
+    """Assembles the episodes of B parallel envs from a stream of steps and relabels each finished
+    one with :func:`her_relabel` (thesis Algorithm 2.4: "do an episode and store, then create and
+    insert HER transitions").
+
+    Args:
+        goal_achieved: the env's vectorised ``goal_achieved(achieved_goal, desired_goal)``.
+        batch_size: the env's batch size: ``B`` / ``(B,)`` for B parallel envs, ``()`` for one.
+        max_episode_steps: the longest episode (the env's time limit); sizes the pending buffer.
+        strategy, n_relabel: as for :func:`her_relabel`.
+        generator: random source of the goal indices; default: a new one seeded from torch's
+            global generator (so ``torch.manual_seed`` makes runs repeatable).
+        device: where the pending episodes live.
+
+    Pending episodes are a padded buffer ``[B, max_episode_steps, ...]`` (allocated from the
+    first step) with ``lengths`` ``[B]``; episodes of different envs never mix.
+    """
+
+    def __init__(self, goal_achieved: GoalAchieved, batch_size, max_episode_steps: int,
+                 strategy: str = "future", n_relabel: int = 1,
+                 generator: torch.Generator | None = None, device="cpu"):
+        if not callable(goal_achieved):
+            raise TypeError(f"goal_achieved must be callable, got {type(goal_achieved).__name__}")
+        if isinstance(batch_size, int) and not isinstance(batch_size, bool):
+            batch_size = (batch_size,)
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) > 1 or (len(batch_size) == 1 and batch_size[0] < 1):
+            raise ValueError(f"batch_size must be a positive int, (B,) or (), got {tuple(batch_size)}")
+        if not isinstance(max_episode_steps, int) or isinstance(max_episode_steps, bool) or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        _check_strategy(strategy, n_relabel)
+        self.goal_achieved = goal_achieved
+        self.batch_size = batch_size
+        self.max_episode_steps = max_episode_steps
+        self.strategy, self.n_relabel = strategy, n_relabel
+        self.device = torch.device(device)
+        if generator is None:
+            generator = torch.Generator(device=self.device)
+            generator.manual_seed(int(torch.randint(2**62, ()).item()))
+        self.generator = generator
+        self._n_envs = batch_size[0] if len(batch_size) else 1
+        self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
+        self._episodes: TensorDictBase | None = None  # [B, L], allocated from the first step
+        self._keys: set | None = None
+
+    # --- writing ---------------------------------------------------------------------------------
+    def add(self, step: TensorDictBase, episode_end: torch.Tensor | None = None,
+            valid: torch.Tensor | None = None) -> TensorDictBase:
+        """Append one step (``[*batch_size]``) or a rollout (``[*batch_size, T]``) to the pending
+        episodes; return the originals + relabelled transitions (``[M]``, maybe ``M == 0``) of
+        the episodes that end in it (where ``episode_end``, default ``step["next", "done"]``).
+
+        ``valid`` (one step only, ``[*batch_size]``): envs whose entry is False did not act this
+        step (e.g. a hierarchical episode that ended on a proposal): their step is not appended,
+        but their episode still ends where ``episode_end`` says so."""
+        if not isinstance(step, TensorDictBase):
+            raise TypeError(f"HindsightExperienceReplay.add: step must be a TensorDict, got {type(step).__name__}")
+        bs, nb = tuple(self.batch_size), len(self.batch_size)
+        if tuple(step.batch_size[:nb]) != bs or step.batch_dims not in (nb, nb + 1):
+            raise ValueError(f"HindsightExperienceReplay.add: step has batch size {list(step.batch_size)}; expected "
+                             f"{list(bs)} (one step) or {list(bs) + ['T']} (a rollout) for batch_size {list(bs)}")
+        if episode_end is None:
+            episode_end = step.get(("next", "done"), None)
+            if episode_end is None:
+                raise KeyError("HindsightExperienceReplay.add: step has no ('next', 'done') entry; pass episode_end")
+        episode_end = torch.as_tensor(episode_end)
+        if tuple(episode_end.shape) not in (tuple(step.batch_size), (*step.batch_size, 1)):
+            raise ValueError(f"HindsightExperienceReplay.add: episode_end has shape {list(episode_end.shape)}, "
+                             f"expected {list(step.batch_size)} (or with a trailing 1)")
+        end = episode_end.reshape(step.batch_size).to(device=self.device, dtype=torch.bool)
+        if step.device != self.device:
+            step = step.to(self.device)
+        if valid is not None:
+            if step.batch_dims != nb:
+                raise ValueError("HindsightExperienceReplay.add: valid is supported for one step, not a rollout")
+            valid = torch.as_tensor(valid, device=self.device, dtype=torch.bool).reshape(step.batch_size)
+        else:
+            valid = torch.ones(step.batch_size, dtype=torch.bool, device=self.device)
+        if step.batch_dims == nb:  # one step -> a rollout of length 1
+            step, end, valid = step.unsqueeze(-1), end.unsqueeze(-1), valid.unsqueeze(-1)
+        if nb == 0:  # one env -> B = 1
+            step, end, valid = step.unsqueeze(0), end.unsqueeze(0), valid.unsqueeze(0)
+        return self._write(step, end, valid)
+
+    def _write(self, step: TensorDictBase, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
+        B, T = step.batch_size
+        L = self.max_episode_steps
+        keys = set(step.keys(include_nested=True, leaves_only=True))
+        if self._episodes is None:
+            self._episodes = step[:, :1].expand(B, L).clone().zero_()
+            self._keys = keys
+        elif keys != self._keys:
+            raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
+                             f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+        t = torch.arange(T, device=self.device).expand(B, T)
+        # position of each step in its episode: steps before the first end continue the pending
+        # episode (which starts at -lengths), later ones start after the previous end
+        prev_end = torch.zeros_like(end)
+        prev_end[:, 1:] = end[:, :-1]
+        start = torch.where(prev_end, t, -self.lengths.unsqueeze(-1)).cummax(dim=1).values
+        pos = t - start
+        if (pos >= L).any():
+            b = int((pos >= L).any(1).nonzero()[0])
+            raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
+                             f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
+        # steps whose episode ends in this chunk -> finished episodes [E, L]; the rest stays pending
+        ends_before = end.long().cumsum(1) - end.long()
+        n_ends = end.sum(1)
+        finished = ends_before < n_ends.unsqueeze(-1)
+        first_episode = n_ends.cumsum(0) - n_ends
+        episode = first_episode.unsqueeze(-1) + ends_before
+        env = torch.arange(B, device=self.device)
+        # each finished episode starts from a copy of its env's pending row (the prefix written by
+        # earlier adds, for the first one ending in this chunk); then this chunk's steps go on top
+        done_episodes = self._episodes[env.repeat_interleave(n_ends)]
+        write = finished & valid
+        done_episodes[episode[write], pos[write]] = step[write]
+        done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
+        pending = ~finished & valid
+        if pending.any():
+            self._episodes[env.unsqueeze(-1).expand(B, T)[pending], pos[pending]] = step[pending]
+        self.lengths = torch.where(n_ends > 0, 0, self.lengths) + pending.sum(1)
+        return her_relabel(done_episodes, done_lengths, self.goal_achieved, self.strategy, self.n_relabel,
+                           self.generator)
+
+    # --- checkpoints -----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Pending episodes, their lengths and the generator state (plain tensors and dicts, so
+        ``torch.load(weights_only=True)`` reads it)."""
+        return {
+            "episodes": None if self._episodes is None else self._episodes.to_dict(),
+            "lengths": self.lengths.clone(),
+            "generator": self.generator.get_state(),
+            "max_episode_steps": self.max_episode_steps,
+        }
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        lengths = torch.as_tensor(state_dict["lengths"], device=self.device, dtype=torch.long)
+        if lengths.shape != (self._n_envs,):
+            raise ValueError(f"load_state_dict: lengths of shape {list(lengths.shape)} for {self._n_envs} envs")
+        if state_dict.get("max_episode_steps", self.max_episode_steps) != self.max_episode_steps:
+            raise ValueError(f"load_state_dict: saved with max_episode_steps={state_dict['max_episode_steps']}, "
+                             f"this one has {self.max_episode_steps}")
+        episodes = state_dict["episodes"]
+        if episodes is None:
+            self._episodes, self._keys = None, None
+        else:
+            self._episodes = TensorDict(episodes, batch_size=[self._n_envs, self.max_episode_steps],
+                                        device=self.device).clone()
+            self._keys = set(self._episodes.keys(include_nested=True, leaves_only=True))
+        self.lengths = lengths.clone()
+        self.generator.set_state(state_dict["generator"])
+
+
+class HERTransform(Transform):
+    """HER as a write-side replay-buffer transform (design.md: "ReplayBuffers with HER").
+
+    ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HERTransform(env.goal_achieved,
+    batch_size=env.batch_size, max_episode_steps=env.max_episode_steps))`` fed with stock
+    :class:`~torchrl.collectors.Collector` batches (``[B, T]``, or ``[T]`` for an unbatched env)
+    writes the originals + relabelled transitions (``[M]``) of the episodes that ended; the
+    steps of unfinished episodes wait in the transform until their episode ends. Arguments as
+    for :class:`HindsightExperienceReplay` (its instance is :attr:`her`).
+
+    How this fits ``ReplayBuffer.extend`` (torchrl 0.15, ``replay_buffers/base.py`` and
+    ``tensordict.py``): ``extend`` calls ``transform.inv(data)`` (a ``Compose`` calls its
+    transforms' ``_inv_call`` last to first) and writes whatever comes back, so the batch size
+    may change (here ``[B, T]`` -> ``[M]``, already flat for a 1-D storage); a ``None`` result
+    writes nothing and returns an empty index (as ``MultiStepTransform`` does), which is what we
+    return when no episode ended. In a ``Compose``, put this transform first, so its output is
+    the one written. Use ``extend``, not ``add`` (``add`` squeezes a dimension that no longer
+    exists). Sampling is untouched (``forward`` is the identity). Pending episodes are in this
+    module's ``state_dict`` (extra state), hence in ``ReplayBuffer.state_dict()``/``dumps``.
+    Extra collector entries (``("collector", "traj_ids")``, ...) are carried along unchanged.
+    """
+
+    def __init__(self, goal_achieved: GoalAchieved, batch_size, max_episode_steps: int,
+                 strategy: str = "future", n_relabel: int = 1,
+                 generator: torch.Generator | None = None, device="cpu"):
+        super().__init__(in_keys=[], out_keys=[])
+        self.her = HindsightExperienceReplay(goal_achieved, batch_size, max_episode_steps, strategy=strategy,
+                                             n_relabel=n_relabel, generator=generator, device=device)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        if self.parent is not None:
+            raise RuntimeError("HERTransform is a replay-buffer transform; it cannot be appended to an env")
+        out = self.her.add(tensordict)
+        return out if out.batch_size[0] else None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError("HERTransform is a replay-buffer transform; it cannot be appended to an env")
+
+    def get_extra_state(self) -> dict:
+        return self.her.state_dict()
+
+    def set_extra_state(self, state: dict) -> None:
+        self.her.load_state_dict(state)

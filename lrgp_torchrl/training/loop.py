@@ -1,0 +1,300 @@
+"""The training loop: build the components, then collect, update, evaluate, checkpoint.
+
+Two learners share the loop: :class:`LRGPLearner` (the hierarchical collector, thesis Algorithm
+4.1) and :class:`FlatLearner` (the flat baselines DDQN, DDQN+HER, SAC, SAC+HER of thesis Section
+5.3, on TorchRL's stock :class:`~torchrl.collectors.Collector`). Both evaluate on a separate env
+instance with its own seed, deterministic policies and epsilon 0, and report the same metrics.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+
+from ..collectors import HierarchicalCollector
+from . import builders
+from .checkpoint import latest_checkpoint, load_checkpoint, rng_state, save_atomic, set_rng_state
+from .metrics import episode_metrics
+from .progress import Progress
+from .run_files import EvalCSV, make_logger, write_summary
+
+__all__ = ["train", "LRGPLearner", "FlatLearner", "evaluate_flat"]
+
+
+class _Learner:
+    """What the loop needs from an algorithm."""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.schedule = builders.build_schedule(cfg)
+        self.low = None
+        self.low_buffer = None
+
+    def set_episode(self, episode: int):
+        eps = self.schedule(episode)
+        self.low.set_epsilon(eps)
+        return eps
+
+    def _update(self, agent, buffer, n: int):
+        losses = None
+        if buffer is None or len(buffer) < buffer.batch_size:
+            return None
+        for _ in range(n):
+            losses = agent.update(buffer.sample())
+        return losses
+
+    def sizes(self) -> dict:
+        return {"low_buffer": len(self.low_buffer)}
+
+
+class LRGPLearner(_Learner):
+    """LRGP: the hierarchical collector feeding the low buffer (with HER) and the high buffer
+    (transition expansion and penalties)."""
+
+    def __init__(self, cfg, seed: int):
+        super().__init__(cfg)
+        lc = cfg.lrgp
+        self.env = builders.build_env(cfg, cfg.train.num_envs, seed)
+        self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
+        self.low = builders.build_low_agent(cfg, self.env)
+        self.high, self.proposer = builders.build_high_agent(cfg, self.env)
+        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
+        self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device)
+        self.reachability = builders.build_reachability(cfg, self.env)
+        self.visited = builders.build_visited_goals(cfg, self.env)
+        self.her = builders.build_her(cfg, self.env, seed + 1)
+        common = dict(low_horizon=lc.low_horizon, high_horizon=lc.high_horizon, run_limit=lc.run_limit,
+                      estimator=lc.estimator, one_run_pairs=lc.one_run_pairs, penalty=lc.penalty)
+        self.collector = HierarchicalCollector(
+            self.env, self.proposer, self.low, self.reachability, self.visited, train=True,
+            low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
+        self.eval_collector = HierarchicalCollector(
+            self.eval_env, self.proposer, self.low, self.reachability, self.visited, train=False,
+            reset_finished=False, seed=seed + 3, **common)
+
+    def set_episode(self, episode: int):
+        eps = super().set_episode(episode)
+        self.collector.epsilon = eps
+        return eps
+
+    def episodes(self):
+        return iter(self.collector)
+
+    @property
+    def env_steps(self) -> int:
+        return self.collector.env_steps
+
+    def update(self, n_episodes: int) -> dict:
+        out = {}
+        low = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
+        high = self._update(self.high, self.high_buffer, n_episodes * self.cfg.agent.high.updates_per_episode)
+        if hasattr(self.reachability, "update") and self.cfg.lrgp.reachability == "mlp":
+            self.reachability.update(n_batches=n_episodes * self.cfg.lrgp.reachability_updates)
+        for prefix, losses in (("low", low), ("high", high)):
+            if losses is not None:
+                out.update({f"{prefix}/{k}": v for k, v in losses.items()})
+        return out
+
+    def evaluate(self):
+        return self.eval_collector.rollout_episodes()
+
+    def sizes(self) -> dict:
+        return {"low_buffer": len(self.low_buffer), "high_buffer": len(self.high_buffer),
+                "reachable_size": len(self.reachability),
+                "allowed_size": len(self.visited) if self.visited is not None else None}
+
+    def state_dict(self) -> dict:
+        return {"low": self.low.state_dict(), "high": self.high.state_dict(),
+                "low_buffer": self.low_buffer.state_dict(), "high_buffer": self.high_buffer.state_dict(),
+                "reachability": self.reachability.state_dict(),
+                "visited": self.visited.state_dict() if self.visited is not None else None,
+                "collector": self.collector.state_dict(), "eval_collector": self.eval_collector.state_dict()}
+
+    def load_state_dict(self, state: dict):
+        self.low.load_state_dict(state["low"])
+        self.high.load_state_dict(state["high"])
+        self.low_buffer.load_state_dict(state["low_buffer"])
+        self.high_buffer.load_state_dict(state["high_buffer"])
+        self.reachability.load_state_dict(state["reachability"])
+        if self.visited is not None:
+            self.visited.load_state_dict(state["visited"])
+        self.collector.load_state_dict(state["collector"])
+        self.eval_collector.load_state_dict(state["eval_collector"])
+
+
+def evaluate_flat(env, agent) -> TensorDict:
+    """One episode in each of the B envs with the greedy policy; returns per-episode
+    ``success`` and ``steps`` (the time-limit is the only failure mode of a flat agent)."""
+    B = env.batch_size[0]
+    td = env.reset()
+    alive = torch.ones(B, dtype=torch.bool, device=env.device)
+    success = torch.zeros_like(alive)
+    steps = torch.zeros(B, dtype=torch.long, device=env.device)
+    for _ in range(env.max_episode_steps):
+        td = agent.act(td, explore=False)
+        nxt = env.step(td)["next"]
+        steps += alive.long()
+        success |= alive & nxt["terminated"].squeeze(-1)
+        alive &= ~nxt["done"].squeeze(-1)
+        if not bool(alive.any()):
+            break
+        td = nxt.select("observation", "achieved_goal", "desired_goal")
+    return TensorDict(success=success, steps=steps, batch_size=[B])
+
+
+class FlatLearner(_Learner):
+    """A flat goal-conditioned agent (agent.low) on TorchRL's stock Collector, with or without
+    HER (thesis Section 5.3)."""
+
+    def __init__(self, cfg, seed: int):
+        super().__init__(cfg)
+        self.env = builders.build_env(cfg, cfg.train.num_envs, seed)
+        self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
+        self.low = builders.build_low_agent(cfg, self.env)
+        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
+        self.her = builders.build_her(cfg, self.env, seed + 1)
+        B = self.env.batch_size[0]
+        self.collector = Collector(self.env, _ExplorationPolicy(self.low), frames_per_batch=B, total_frames=-1,
+                                   device=cfg.device)
+        self.collector.set_seed(seed + 2)
+        self._env_steps = 0
+
+    def episodes(self):
+        """Yield the number of training episodes that ended, after writing the collected steps."""
+        for batch in self.collector:
+            batch = batch.reshape(-1) if self.her is None else batch
+            self._env_steps += batch.numel()
+            ended = int(batch["next", "done"].sum())
+            data = self.her.add(batch) if self.her is not None else batch.exclude("collector")
+            if data.batch_size[0]:
+                self.low_buffer.extend(data.exclude("collector", "relabelled") if "collector" in data.keys()
+                                       else data)
+            if ended:
+                yield TensorDict(success=batch["next", "terminated"].reshape(-1)[batch["next", "done"].reshape(-1)],
+                                 batch_size=[ended])
+
+    @property
+    def env_steps(self) -> int:
+        return self._env_steps
+
+    def update(self, n_episodes: int) -> dict:
+        losses = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
+        return {} if losses is None else {f"low/{k}": v for k, v in losses.items()}
+
+    def evaluate(self):
+        return evaluate_flat(self.eval_env, self.low)
+
+    def state_dict(self) -> dict:
+        return {"low": self.low.state_dict(), "low_buffer": self.low_buffer.state_dict(),
+                "her": self.her.state_dict() if self.her is not None else None,
+                "env_steps": self._env_steps, "env_rng": self.env.rng.get_state(),
+                "eval_env_rng": self.eval_env.rng.get_state()}
+
+    def load_state_dict(self, state: dict):
+        self.low.load_state_dict(state["low"])
+        self.low_buffer.load_state_dict(state["low_buffer"])
+        if self.her is not None:
+            self.her.load_state_dict(state["her"])
+        self._env_steps = state["env_steps"]
+        self.env.rng.set_state(state["env_rng"])
+        self.eval_env.rng.set_state(state["eval_env_rng"])
+
+
+class _ExplorationPolicy(torch.nn.Module):
+    """The agent's exploration policy as a module a stock Collector can call."""
+
+    def __init__(self, agent):
+        super().__init__()
+        self.agent = agent
+
+    def forward(self, td):
+        return self.agent.act(td, explore=True)
+
+
+def _due(prev: int, now: int, every: int) -> bool:
+    return every > 0 and now // every > prev // every
+
+
+def train(cfg, run_dir: str | Path) -> dict:
+    """Run (or resume) the training described by a validated ``cfg`` in ``run_dir``; returns
+    the summary (also written to ``summary.json``)."""
+    run_dir = Path(run_dir)
+    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(int(cfg.threads))
+    ckpt = load_checkpoint(latest_checkpoint(run_dir)) if cfg.resume else None
+    seed = int(cfg.seed)
+    torch.manual_seed(seed)
+    learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, seed)
+    episode, elapsed, curve = 0, 0.0, []
+    if ckpt is not None:
+        learner.load_state_dict(ckpt["learner"])
+        set_rng_state(ckpt["rng"])
+        episode, elapsed, curve = ckpt["episode"], ckpt["wall_time_s"], ckpt["curve"]
+    OmegaConf.save(cfg, run_dir / "config.yaml")
+    csv_file = EvalCSV(run_dir / "eval.csv", resume_episode=episode if ckpt is not None else None)
+    logger = make_logger(cfg.logger.backend, run_dir, f"{cfg.algorithm}_{cfg.env.name}_seed{seed}",
+                         cfg.logger.project, **dict(cfg.logger.kwargs))
+    total = int(cfg.train.episodes)
+    progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode)
+    t0 = time.perf_counter() - elapsed
+    last_eval = {}
+    recent = []
+
+    def wall():
+        return time.perf_counter() - t0
+
+    def evaluate():
+        metrics = episode_metrics(learner.evaluate())
+        row = {"episode": episode, "env_steps": learner.env_steps, **metrics, **learner.sizes(),
+               "wall_time_s": wall()}
+        csv_file.append(row)
+        curve.append((episode, metrics["success_rate"]))
+        if logger is not None:
+            for k, v in row.items():
+                if k != "episode" and v is not None and not (isinstance(v, float) and math.isnan(v)):
+                    logger.log_scalar(f"eval/{k}", float(v), step=episode)
+        return row
+
+    def checkpoint():
+        save_atomic({"episode": episode, "wall_time_s": wall(), "curve": curve, "rng": rng_state(),
+                     "learner": learner.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True)},
+                    run_dir / "checkpoints" / "last.pt")
+
+    learner.set_episode(episode)
+    if episode < total:
+        for stats in learner.episodes():
+            prev, n = episode, stats.shape[0]
+            episode += n
+            recent.extend(stats["success"].tolist())
+            recent = recent[-100:]
+            learner.set_episode(episode)
+            losses = learner.update(n)
+            if _due(prev, episode, cfg.eval.every):
+                last_eval = evaluate()
+            if logger is not None and _due(prev, episode, cfg.train.log_every):
+                logger.log_scalar("train/success_rate", sum(recent) / len(recent), step=episode)
+                for k, v in losses.items():
+                    logger.log_scalar(f"train/{k}", float(v), step=episode)
+            progress.update(episode, train_success=sum(recent) / len(recent),
+                            test_success=last_eval.get("success_rate", float("nan")))
+            if _due(prev, episode, cfg.train.checkpoint_every):
+                checkpoint()
+            if episode >= total:
+                break
+    progress.close()
+    if not last_eval or last_eval["episode"] != episode:
+        last_eval = evaluate()
+    checkpoint()
+    learner.collector.shutdown()
+    w = wall()
+    auc = sum(s for _, s in curve) / len(curve) if curve else float("nan")
+    summary = {**{k: v for k, v in last_eval.items() if k not in ("episode", "wall_time_s", "env_steps")},
+               "episodes": episode, "env_steps": learner.env_steps, "wall_time_s": w,
+               "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc}
+    write_summary(run_dir / "summary.json", summary)
+    return summary

@@ -1,0 +1,178 @@
+"""The hierarchical collector on scripted episodes: goal stack pops, proposal limits, penalties,
+run limits, and what it writes into the buffers."""
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+from lrgp_torchrl.collectors import GoalStack, HierarchicalCollector
+from lrgp_torchrl.envs import make_env
+
+
+class OracleLow:
+    """Walks straight to the desired goal on an empty grid: forward if that reduces the distance,
+    else turn right."""
+
+    def __init__(self, env):
+        self.dirs = torch.tensor([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=torch.float32)
+
+    def act(self, td, explore=True):
+        obs, goal = td["observation"], td["desired_goal"]
+        step = self.dirs[obs[:, 2].long()]
+        closer = ((goal - obs[:, :2]) * step).sum(-1) > 0
+        td["action"] = torch.where(closer, torch.full_like(closer, 2, dtype=torch.long),
+                                   torch.ones_like(closer, dtype=torch.long))
+        return td
+
+
+class ScriptedHigh:
+    """Proposes ``fn(observation, desired_goal)``; the action written to the buffer is the goal."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.calls = 0
+
+    def propose(self, td, explore=True):
+        self.calls += 1
+        return self.fn(td["observation"], td["desired_goal"])
+
+    def goal_to_action(self, goals):
+        return goals
+
+
+class ConstReach:
+    def __init__(self, value):
+        self.value = value
+        self.added = 0
+
+    def query(self, states, goals, epsilon=0.0, generator=None):
+        return torch.full(states.shape[:1], self.value, dtype=torch.bool)
+
+    def add(self, states, goals):
+        self.added += states.shape[0]
+
+    def __len__(self):
+        return self.added
+
+
+def rb(n=100_000):
+    return ReplayBuffer(storage=LazyTensorStorage(n), batch_size=8)
+
+
+def collector(env, high, reach, hh=5, hl=4, **kw):
+    return HierarchicalCollector(env, high, OracleLow(env), reach, None, low_horizon=hl, high_horizon=hh,
+                                 low_buffer=rb(), high_buffer=rb(), seed=0, **kw)
+
+
+def test_goal_stack_pops_every_achieved_goal_from_the_top():
+    s = GoalStack(2, 4, 2)
+    s.reset(torch.tensor([[0.0, 0], [1, 1]]), torch.ones(2, dtype=torch.bool))
+    s.push(torch.tensor([[3.0, 3], [1, 1]]), torch.ones(2, dtype=torch.bool))
+    s.push(torch.tensor([[3.0, 3], [2, 2]]), torch.ones(2, dtype=torch.bool))
+    same = lambda a, b: (a == b).all(-1)  # noqa: E731
+    assert s.top().tolist() == [[3, 3], [2, 2]]
+    popped = s.pop_achieved(torch.tensor([[3.0, 3], [1, 1]]), same, torch.ones(2, dtype=torch.bool))
+    # env 0: both (3,3) on top; env 1: top (2,2) not achieved, so (1,1) below it stays
+    assert popped.tolist() == [2, 0] and s.depth.tolist() == [1, 3]
+    popped = s.pop_achieved(torch.tensor([[0.0, 0], [2, 2]]), same, torch.tensor([True, False]))
+    assert popped.tolist() == [1, 0] and s.depth.tolist() == [0, 3]
+    with pytest.raises(RuntimeError, match="overflow"):
+        s.push(torch.zeros(2, 2), torch.ones(2, dtype=torch.bool))
+        s.push(torch.zeros(2, 2), torch.ones(2, dtype=torch.bool))
+
+
+def test_unreachable_goals_end_the_episode_after_hh_proposals():
+    env = make_env("minigrid_empty", batch_size=(3,), size=5, seed=0)
+    # propose the cell (0,0) or (4,4): distinct from most goals; unreachable by the table
+    high = ScriptedHigh(lambda obs, g: torch.where((g == 0).all(-1, keepdim=True), torch.full_like(g, 4.0),
+                                                   torch.zeros_like(g)))
+    c = collector(env, high, ConstReach(False), hh=5)
+    stats = next(iter(c))
+    assert stats["max_proposals"].all() and not stats["success"].any()
+    assert (stats["proposals"] == 6).all()  # Hh + 1 "not reachable" answers
+    assert (stats["steps"] == 0).all()  # a proposal never steps the env
+
+
+def test_bad_proposals_become_penalty_transitions_and_are_not_pushed():
+    env = make_env("minigrid_empty", batch_size=(2,), size=5, seed=1)
+    high = ScriptedHigh(lambda obs, g: g.clone())  # always the top goal itself: penalised
+    c = collector(env, high, ConstReach(False), hh=4)
+    stats = next(iter(c))
+    assert (stats["proposals"] == 5).all()
+    hb = c.high_buffer
+    n = stats.shape[0]
+    assert len(hb) == 4 * n  # Hh bad proposals per episode, none of them pushed, no runs
+    data = hb[: len(hb)]
+    assert (data["next", "reward"] == -5.0).all()  # -(Hh + 1)
+    assert data["next", "terminated"].all()
+    assert (data["action"] == data["desired_goal"]).all()
+    # a proposal achieved by the current state is penalised too
+    env2 = make_env("minigrid_empty", batch_size=(2,), size=5, seed=1)
+    c2 = collector(env2, ScriptedHigh(lambda obs, g: obs[:, :2].clone()), ConstReach(False), hh=3, penalty=-7.0)
+    next(iter(c2))
+    d2 = c2.high_buffer[: len(c2.high_buffer)]
+    assert len(d2) > 0 and (d2["next", "reward"] == -7.0).all()
+    assert (d2["action"] == d2["observation"][:, :2]).all()
+
+
+def test_reachable_goals_are_solved_by_low_runs_and_expanded():
+    env = make_env("minigrid_empty", batch_size=(4,), size=5, seed=2)
+    high = ScriptedHigh(lambda obs, g: g.clone())
+    c = collector(env, high, ConstReach(True), hh=5, hl=4, run_limit="actions")
+    stats = next(iter(c))
+    assert stats["success"].all() and (stats["proposals"] == 0).all()
+    assert high.calls == 0
+    # runs of at most Hl actions: at least ceil(steps / Hl) runs
+    assert (stats["runs"] >= (stats["steps"] + 3) // 4).all()
+    assert len(c.low_buffer) > 0 and len(c.reachability) > 0
+    low = c.low_buffer[: len(c.low_buffer)]
+    achieved = (low["next", "achieved_goal"] == low["desired_goal"]).all(-1, keepdim=True)
+    assert (low["next", "terminated"] == achieved).all()
+    assert (low["next", "reward"] == achieved.float() - 1).all()
+
+
+def test_forward_run_limit_counts_forward_moves_only():
+    env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=3)
+
+    class Spin(OracleLow):
+        def act(self, td, explore=True):
+            td["action"] = torch.ones(td.shape[0], dtype=torch.long)  # turn right forever
+            return td
+
+    # runs of only turns: "actions" ends a run after Hl actions, "forward" after 2 Hl
+    for rule, length in (("actions", 3), ("forward", 6)):
+        c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Spin(env), ConstReach(True), None,
+                                  low_horizon=3, high_horizon=2, run_limit=rule, seed=0, reset_finished=False)
+        c._init_state()
+        for _ in range(length - 1):
+            c._tick()
+            assert c.s["in_run"].all()
+        c._tick()
+        assert not c.s["in_run"].any() and c.s["runs"].item() == 1
+
+
+def test_evaluation_mode_writes_nothing_and_fails_stuck_runs():
+    env = make_env("minigrid_empty", batch_size=(3,), size=5, seed=4)
+
+    class Spin(OracleLow):
+        def act(self, td, explore=True):
+            td["action"] = torch.zeros(td.shape[0], dtype=torch.long)
+            return td
+
+    reach = ConstReach(True)
+    c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Spin(env), reach, None, low_horizon=2,
+                              high_horizon=3, train=False, low_buffer=rb(), high_buffer=rb(), seed=0)
+    stats = c.rollout_episodes()
+    assert stats.shape[0] == 3 and stats["stuck"].all() and not stats["success"].any()
+    assert len(c.low_buffer) == 0 and len(c.high_buffer) == 0 and reach.added == 0
+
+
+def test_collector_rejects_bad_arguments():
+    env = make_env("minigrid_empty", size=5)
+    with pytest.raises(ValueError, match="batch_size"):
+        HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5)
+    env = make_env("minigrid_empty", batch_size=(2,), size=5)
+    with pytest.raises(ValueError, match="horizons"):
+        HierarchicalCollector(env, None, None, None, low_horizon=0, high_horizon=5)
+    with pytest.raises(ValueError, match="run_limit"):
+        HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, run_limit="steps")

@@ -1,0 +1,47 @@
+"""Train LRGP or a flat baseline, configured by Hydra (conf/).
+
+    python train.py                                     # LRGP on Simple MiniGrid Empty 15x15
+    python train.py env=minigrid_empty agent.high=sac
+    python train.py env=minigrid_fourrooms seed=1 train.num_envs=16
+    python train.py algo=ddqn_her env.size=7 train.episodes=500
+    python train.py -m seed=0,1,2 agent.high=sac,td3     # a sweep (hydra/launcher=joblib: in parallel)
+    python train.py resume=outputs/.../<run dir> train.episodes=20000
+
+The run directory (Hydra's, or the resumed one) receives eval.csv, summary.json, config.yaml,
+checkpoints/ and logs/. Returns the area under the test-success curve (for sweepers).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+import hydra  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+from lrgp_torchrl.config import ConfigError, register_configs, resolve_resume, validate_all  # noqa: E402
+
+register_configs()
+
+
+@hydra.main(config_path="conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    hc = HydraConfig.get()
+    try:
+        cfg, run_dir = resolve_resume(cfg, hc.runtime.output_dir, list(hc.overrides.task))
+        validate_all(cfg, choices=dict(hc.runtime.choices))
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2)
+    from lrgp_torchrl.training.loop import train
+
+    summary = train(cfg, run_dir)
+    print(f"done: {summary['episodes']} episodes, test success {summary['success_rate']:.3f}, "
+          f"{summary['wall_time_s']:.1f} s ({summary['episodes_per_s']:.1f} episodes/s); run dir {run_dir}")
+    return float(summary["success_auc"])
+
+
+if __name__ == "__main__":
+    main()
