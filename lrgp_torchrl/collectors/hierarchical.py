@@ -377,12 +377,14 @@ class HierarchicalCollector(BaseCollector):
         return self.env.set_seed(seed, static_seed=static_seed)
 
     def state_dict(self) -> OrderedDict:
+        """Everything needed to continue collecting exactly where it stopped: counters, the
+        collector's generator, the envs' state and RNG, the episodes in progress (goal stacks,
+        runs, endpoints) and HER's pending episodes."""
         out = OrderedDict(episodes=self.episodes, env_steps=self.env_steps, generator=self.generator.get_state(),
-                          env_rng=self.env.rng.get_state())
+                          env=self.env.env_state())
         if self._td is not None:
             out.update(s={k: v.clone() for k, v in self.s.items()}, stack=self.stack.state_dict(),
-                       td=self._td.clone(), env_state=self.env.state_dict_extra()
-                       if hasattr(self.env, "state_dict_extra") else None)
+                       td=self._td.to_dict())
         if self.her is not None:
             out["her"] = self.her.state_dict()
         return out
@@ -390,7 +392,13 @@ class HierarchicalCollector(BaseCollector):
     def load_state_dict(self, state_dict: OrderedDict) -> None:
         self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
         self.generator.set_state(state_dict["generator"])
-        self.env.rng.set_state(state_dict["env_rng"])
+        if "s" in state_dict:
+            if self._td is None:
+                self._init_state()
+            self.s = {k: v.clone() for k, v in state_dict["s"].items()}
+            self.stack.load_state_dict(state_dict["stack"])
+            self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
+        self.env.load_env_state(state_dict["env"])
         if self.her is not None and "her" in state_dict:
             self.her.load_state_dict(state_dict["her"])
 

@@ -43,9 +43,12 @@ def make_env(name: str, batch_size=(), seed: int | None = None, device="cpu", **
     target = factory
     if name == "pendulum":
         from .pendulum import GoalPendulumEnv as target
-    sig = inspect.signature(target)
+    # torchrl's env metaclass hides __init__'s signature behind (*args, **kwargs): read __init__
+    sig = inspect.signature(target.__init__ if isinstance(target, type) else target)
+    names = set(sig.parameters) - {"self"}
     if not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        unknown = sorted(set(params) - set(sig.parameters))
+        unknown = sorted(set(params) - names)
         if unknown:
-            raise TypeError(f"env {name!r} has no option(s) {unknown}; it takes {sorted(set(sig.parameters) - {'batch_size', 'seed', 'device'})}")
+            raise TypeError(f"env {name!r} has no option(s) {unknown}; it takes "
+                            f"{sorted(names - {'batch_size', 'seed', 'device'})}")
     return factory(batch_size=batch_size, seed=seed, device=device, **params)

@@ -32,6 +32,8 @@ class GoalEnv(EnvBase):
     max_episode_steps: int
     #: index of the action that moves the agent (grid envs), read by the "forward" run-length rule
     forward_action: int | None = None
+    #: names of the tensors that hold the envs' current state (saved by :meth:`env_state`)
+    _state_keys: tuple[str, ...] = ()
 
     def __init__(self, *, batch_size=(), seed: int | None = None, device="cpu"):
         super().__init__(device=device, batch_size=torch.Size(batch_size))
@@ -76,6 +78,15 @@ class GoalEnv(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             return tensordict.get("_reset").reshape(self.batch_size).to(self.device)
         return torch.ones(self.batch_size, dtype=torch.bool, device=self.device)
+
+    def env_state(self) -> dict:
+        """The envs' current state and RNG (for checkpoints that resume mid-episode)."""
+        return {"rng": self.rng.get_state(), **{k: getattr(self, k).clone() for k in self._state_keys}}
+
+    def load_env_state(self, state: dict) -> None:
+        self.rng.set_state(state["rng"])
+        for k in self._state_keys:
+            setattr(self, k, state[k].clone().to(self.device))
 
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:

@@ -58,6 +58,7 @@ class SimpleMiniGridEnv(GoalEnv):
     """
 
     forward_action = FORWARD
+    _state_keys = ("_state", "_goal", "_steps")
 
     def __init__(self, size: int = 15, layout: str = "empty", max_steps: int | None = None, *,
                  batch_size=(), seed: int | None = None, device="cpu"):
