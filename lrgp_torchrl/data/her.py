@@ -215,7 +215,7 @@ class HindsightExperienceReplay:
         self.generator = generator
         self._n_envs = batch_size[0] if len(batch_size) else 1
         self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
-        self._episodes: TensorDictBase | None = None  # [B, L], allocated from the first step
+        self._episodes: torch.Tensor | None = None  # packed [B, L, F], allocated from the first step
         self._keys: set | None = None
 
     # --- writing ---------------------------------------------------------------------------------
@@ -257,16 +257,42 @@ class HindsightExperienceReplay:
             step, end, valid = step.unsqueeze(0), end.unsqueeze(0), valid.unsqueeze(0)
         return self._write(step, end, valid)
 
+    # Pending episodes are one packed float64 tensor [B, L, F] (every leaf flattened side by side;
+    # exact for the floats, ints and bools of a transition): writing a step is then a single
+    # indexing op instead of one per TensorDict leaf, which dominated the per-step cost.
+    def _set_layout(self, step: TensorDictBase):
+        layout, offset = [], 0
+        for key in sorted(step.keys(include_nested=True, leaves_only=True), key=str):
+            value = step.get(key)
+            shape = value.shape[step.batch_dims:]
+            layout.append((key, shape, value.dtype, offset, shape.numel()))
+            offset += shape.numel()
+        self._layout, self._width = layout, offset
+        self._keys = {k for k, *_ in layout}
+
+    def _pack(self, step: TensorDictBase) -> torch.Tensor:
+        lead = step.batch_size
+        return torch.cat([step.get(k).reshape(*lead, n).to(torch.float64) for k, _, _, _, n in self._layout], -1)
+
+    def _unpack(self, packed: torch.Tensor) -> TensorDictBase:
+        lead = packed.shape[:-1]
+        td = TensorDict({}, batch_size=lead, device=self.device)
+        for k, shape, dtype, off, n in self._layout:
+            td.set(k, packed[..., off:off + n].reshape(*lead, *shape).to(dtype))
+        return td
+
     def _write(self, step: TensorDictBase, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
         B, T = step.batch_size
         L = self.max_episode_steps
-        keys = set(step.keys(include_nested=True, leaves_only=True))
         if self._episodes is None:
-            self._episodes = step[:, :1].expand(B, L).clone().zero_()
-            self._keys = keys
-        elif keys != self._keys:
-            raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
-                             f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+            self._set_layout(step)
+            self._episodes = torch.zeros(B, L, self._width, dtype=torch.float64, device=self.device)
+        else:
+            keys = set(step.keys(include_nested=True, leaves_only=True))
+            if keys != self._keys:
+                raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
+                                 f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+        packed = self._pack(step)  # [B, T, F]
         t = torch.arange(T, device=self.device).expand(B, T)
         # position of each step in its episode: steps before the first end continue the pending
         # episode (which starts at -lengths), later ones start after the previous end
@@ -282,28 +308,39 @@ class HindsightExperienceReplay:
         ends_before = end.long().cumsum(1) - end.long()
         n_ends = end.sum(1)
         finished = ends_before < n_ends.unsqueeze(-1)
-        first_episode = n_ends.cumsum(0) - n_ends
-        episode = first_episode.unsqueeze(-1) + ends_before
         env = torch.arange(B, device=self.device)
-        # each finished episode starts from a copy of its env's pending row (the prefix written by
-        # earlier adds, for the first one ending in this chunk); then this chunk's steps go on top
-        done_episodes = self._episodes[env.repeat_interleave(n_ends)]
-        write = finished & valid
-        done_episodes[episode[write], pos[write]] = step[write]
-        done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
         pending = ~finished & valid
-        if pending.any():
-            self._episodes[env.unsqueeze(-1).expand(B, T)[pending], pos[pending]] = step[pending]
+        any_end = bool(n_ends.any())
+        if any_end:
+            first_episode = n_ends.cumsum(0) - n_ends
+            episode = first_episode.unsqueeze(-1) + ends_before
+            # each finished episode starts from a copy of its env's pending row (the prefix written
+            # by earlier adds, for the first one ending in this chunk); this chunk's steps go on top
+            done_episodes = self._episodes[env.repeat_interleave(n_ends)]
+            write = finished & valid
+            done_episodes[episode[write], pos[write]] = packed[write]
+            done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
+        self._episodes[env.unsqueeze(-1).expand(B, T)[pending], pos[pending]] = packed[pending]
         self.lengths = torch.where(n_ends > 0, 0, self.lengths) + pending.sum(1)
-        return her_relabel(done_episodes, done_lengths, self.goal_achieved, self.strategy, self.n_relabel,
-                           self.generator)
+        if not any_end:
+            return self._empty()
+        return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
+                           self.n_relabel, self.generator)
+
+    def _empty(self) -> TensorDictBase:
+        """The (cached) empty result: the output's entries with batch size [0]."""
+        if getattr(self, "_empty_td", None) is None:
+            none = torch.zeros(0, dtype=torch.long, device=self.device)
+            self._empty_td = her_relabel(self._unpack(self._episodes[:0]), none, self.goal_achieved,
+                                         self.strategy, self.n_relabel, self.generator)
+        return self._empty_td.clone()
 
     # --- checkpoints -----------------------------------------------------------------------------
     def state_dict(self) -> dict:
         """Pending episodes, their lengths and the generator state (plain tensors and dicts, so
         ``torch.load(weights_only=True)`` reads it)."""
         return {
-            "episodes": None if self._episodes is None else self._episodes.to_dict(),
+            "episodes": None if self._episodes is None else self._unpack(self._episodes).to_dict(),
             "lengths": self.lengths.clone(),
             "generator": self.generator.get_state(),
             "max_episode_steps": self.max_episode_steps,
@@ -317,12 +354,13 @@ class HindsightExperienceReplay:
             raise ValueError(f"load_state_dict: saved with max_episode_steps={state_dict['max_episode_steps']}, "
                              f"this one has {self.max_episode_steps}")
         episodes = state_dict["episodes"]
+        self._empty_td = None
         if episodes is None:
             self._episodes, self._keys = None, None
         else:
-            self._episodes = TensorDict(episodes, batch_size=[self._n_envs, self.max_episode_steps],
-                                        device=self.device).clone()
-            self._keys = set(self._episodes.keys(include_nested=True, leaves_only=True))
+            td = TensorDict(episodes, batch_size=[self._n_envs, self.max_episode_steps], device=self.device)
+            self._set_layout(td)
+            self._episodes = self._pack(td)
         self.lengths = lengths.clone()
         self.generator.set_state(state_dict["generator"])
 

@@ -51,7 +51,6 @@ __all__ = ["GoalPendulumEnv"]
 
 
 class GoalPendulumEnv(GoalEnv):
-    _state_keys = ("_theta", "_theta_dot", "_goal", "_steps")
     """Batched goal Pendulum (thesis Section 5.1.2).
 
     Args:
@@ -63,6 +62,8 @@ class GoalPendulumEnv(GoalEnv):
         dtype: precision of the internal state and dynamics (``torch.float32`` or
             ``torch.float64``); observations and goals are float32 either way.
     """
+
+    _state_keys = ("_theta", "_theta_dot", "_goal", "_steps")
 
     max_speed = 8.0
     max_torque = 2.0

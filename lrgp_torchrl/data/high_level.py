@@ -1,0 +1,228 @@
+"""High-level transitions of LRGP (thesis Section 4.3.2, "Long-term reward estimation").
+
+The high hierarchy only sees the first and last state of each run of the low agent. An episode
+with runs ``s_0 -> s_1 -> ... -> s_n`` (its *run endpoints*) is expanded, following Hindsight
+Action Transitions, into transitions whose action is the hindsight subgoal ``sgm(s_k)`` (what a
+run reached, not what was proposed):
+
+* every ``(i, k, j)`` with ``i < k < j <= n``: from ``s_i``, proposing ``sgm(s_k)``, towards
+  ``sgm(s_j)``;
+* and, with ``one_run_pairs`` (the thesis's Figure 4.1 example), every ``(i, i+1, i+1)``.
+
+For the thesis's three runs A->B->C->D that is 7 transitions, in the thesis's order
+(A,B,B), (B,C,C), (C,D,D), (A,B,C), (B,C,D), (A,B,D), (A,C,D): rows are ordered by span ``j - i``,
+then ``i``, then ``k``.
+
+Two long-term reward estimators (the high-level short-term reward is -1 per proposal, gamma 1):
+
+* ``"monte_carlo"``: reward is the empirical return ``-(j - i)``, ``terminated`` True (a stock
+  TorchRL loss then regresses Q(s, a, g) to the return), ``next.observation = s_j``;
+* ``"bellman"``: reward ``-(k - i)``, ``next.observation = s_k``, terminated iff ``k == j``,
+  otherwise bootstrapped by the loss's own target ``r + max_a' Q(s_k, a', g)`` (gamma 1).
+
+Special cases (Section 4.3.2 "Special Cases", Section 4.3.4): proposals equal to the goal being
+pursued, already achieved by the current state, or never visited are not pushed and are stored as
+:func:`penalty_transitions` with reward ``-(Hh + 1)``.
+
+Runs that did not move the agent are skipped by the caller (the collector), not here.
+"""
+from __future__ import annotations
+
+import math
+import operator
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+__all__ = [
+    "ESTIMATORS",
+    "high_level_transitions",
+    "batched_high_level_transitions",
+    "penalty_transitions",
+    "count_high_level_transitions",
+]
+
+ESTIMATORS = ("monte_carlo", "bellman")
+
+
+def count_high_level_transitions(n_runs: int, one_run_pairs: bool = True) -> int:
+    """Number of high-level transitions an episode of ``n_runs`` runs yields (thesis Figure 5.6):
+    ``C(n + 1, 3)`` triples ``i < k < j``, plus ``n`` one-run pairs if ``one_run_pairs``."""
+    try:
+        n = operator.index(n_runs)
+    except TypeError:
+        raise TypeError(f"n_runs must be an integer, got {type(n_runs).__name__}") from None
+    if n < 0:
+        raise ValueError(f"n_runs must be >= 0, got {n}")
+    return math.comb(n + 1, 3) + (n if one_run_pairs else 0)
+
+
+def _build_index_table(n_endpoints: int, one_run_pairs: bool) -> torch.Tensor:
+    """``[T, 3]`` long table of ``(i, k, j)`` for episodes of up to ``n_endpoints - 1`` runs,
+    ordered by span ``j - i``, then ``i``, then ``k``."""
+    ar = torch.arange(n_endpoints)
+    triples = torch.combinations(ar, r=3)  # lexicographic (i, k, j), i < k < j
+    if one_run_pairs:
+        i = ar[:-1]
+        pairs = torch.stack([i, i + 1, i + 1], -1)
+        triples = torch.cat([pairs, triples])
+    span = triples[:, 2] - triples[:, 0]
+    order = torch.sort(span, stable=True).indices  # pairs (span 1) come first, lexicographic kept
+    return triples[order].contiguous()
+
+
+_TABLES: dict = {}  # (L, one_run_pairs, device) -> index table
+
+
+def _index_table(n_endpoints: int, one_run_pairs: bool, device: torch.device) -> torch.Tensor:
+    """The cached :func:`_build_index_table` on ``device``."""
+    key = (n_endpoints, bool(one_run_pairs), str(device))
+    table = _TABLES.get(key)
+    if table is None:
+        table = _TABLES[key] = _build_index_table(n_endpoints, bool(one_run_pairs)).to(device)
+    return table
+
+
+def _check_estimator(estimator: str):
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r}; valid estimators are {', '.join(ESTIMATORS)}")
+
+
+def _flag(m: int, value: bool | torch.Tensor, device) -> torch.Tensor:
+    if isinstance(value, torch.Tensor):
+        return value.reshape(m, 1).bool()
+    return torch.full((m, 1), bool(value), dtype=torch.bool, device=device)
+
+
+def _transitions(observation, action, desired_goal, next_observation, reward, terminated) -> TensorDict:
+    m = observation.shape[0]
+    device = observation.device
+    terminated = _flag(m, terminated, device)
+    truncated = _flag(m, False, device)
+    return TensorDict(
+        {
+            "observation": observation,
+            "action": action,
+            "desired_goal": desired_goal,
+            "next": {
+                "observation": next_observation,
+                "desired_goal": desired_goal,
+                "reward": reward.reshape(m, 1).to(torch.float32),
+                "terminated": terminated,
+                "truncated": truncated,
+                "done": terminated | truncated,
+            },
+        },
+        batch_size=[m],
+        device=device,
+    )
+
+
+def _endpoint_tensors(endpoints: TensorDictBase, batch_ndim: int):
+    if not isinstance(endpoints, TensorDictBase):
+        raise TypeError(f"endpoints must be a TensorDict, got {type(endpoints).__name__}")
+    if endpoints.batch_dims != batch_ndim:
+        shape = "[n+1]" if batch_ndim == 1 else "[E, L]"
+        raise ValueError(f"endpoints must have batch size {shape}, got {tuple(endpoints.batch_size)}")
+    missing = [k for k in ("observation", "achieved_goal") if k not in endpoints.keys()]
+    if missing:
+        raise KeyError(f"endpoints lack key(s) {missing}: run endpoints need 'observation' and 'achieved_goal'")
+    obs, goal = endpoints.get("observation"), endpoints.get("achieved_goal")
+    for name, x in (("observation", obs), ("achieved_goal", goal)):
+        if x.ndim != batch_ndim + 1:
+            raise ValueError(
+                f"endpoints[{name!r}] must be {batch_ndim + 1}-D (batch dims + feature), got {tuple(x.shape)}"
+            )
+    if endpoints.batch_size[-1] < 1:
+        raise ValueError("endpoints must hold at least one state (the episode start)")
+    return obs, goal
+
+
+def batched_high_level_transitions(
+    endpoints: TensorDictBase,
+    n_runs: torch.Tensor,
+    estimator: str = "monte_carlo",
+    one_run_pairs: bool = True,
+) -> TensorDict:
+    """High-level transitions of many episodes at once (see the module docstring).
+
+    Args:
+        endpoints: ``[E, L]`` padded run endpoints with ``observation`` ``[E, L, ds]`` and
+            ``achieved_goal`` ``[E, L, dg]``; episode ``e`` uses endpoints ``0..n_runs[e]``.
+        n_runs: ``[E]`` integer number of runs per episode, in ``0..L-1``.
+        estimator: ``"monte_carlo"`` or ``"bellman"``.
+        one_run_pairs: also emit ``(i, i+1, i+1)``.
+
+    Returns:
+        A ``[M]`` TensorDict equal to the concatenation, episode by episode, of
+        :func:`high_level_transitions` of each episode.
+    """
+    _check_estimator(estimator)
+    obs, goal = _endpoint_tensors(endpoints, 2)
+    n_episodes, n_endpoints = endpoints.batch_size
+    n_runs = torch.as_tensor(n_runs, device=obs.device)
+    if n_runs.shape != (n_episodes,):
+        raise ValueError(f"n_runs must have shape [{n_episodes}] (one per episode), got {tuple(n_runs.shape)}")
+    if n_runs.is_floating_point() or n_runs.dtype == torch.bool:
+        raise TypeError(f"n_runs must be an integer tensor, got {n_runs.dtype}")
+    if n_episodes and (n_runs.min() < 0 or n_runs.max() > n_endpoints - 1):
+        raise ValueError(f"n_runs must lie in 0..{n_endpoints - 1} (L - 1), got {n_runs.tolist()}")
+
+    table = _index_table(n_endpoints, one_run_pairs, obs.device)  # [T, 3]
+    valid = table[:, 2].unsqueeze(0) <= n_runs.unsqueeze(1)  # [E, T]
+    e, t = valid.nonzero(as_tuple=True)  # episode-major, table order within an episode
+    i, k, j = table[t].unbind(-1)
+
+    if estimator == "monte_carlo":
+        reward = -(j - i)
+        next_obs = obs[e, j]
+        terminated = True
+    else:  # bellman
+        reward = -(k - i)
+        next_obs = obs[e, k]
+        terminated = k == j
+    return _transitions(obs[e, i], goal[e, k], goal[e, j], next_obs, reward, terminated)
+
+
+def high_level_transitions(
+    endpoints: TensorDictBase, estimator: str = "monte_carlo", one_run_pairs: bool = True
+) -> TensorDict:
+    """High-level transitions of one episode from its ``[n+1]`` run endpoints (``observation``
+    ``[n+1, ds]``, ``achieved_goal`` ``[n+1, dg]``); see the module docstring. Pure function."""
+    _check_estimator(estimator)
+    _endpoint_tensors(endpoints, 1)
+    n = endpoints.batch_size[0] - 1
+    n_runs = torch.tensor([n], dtype=torch.long, device=endpoints.get("observation").device)
+    return batched_high_level_transitions(endpoints.unsqueeze(0), n_runs, estimator, one_run_pairs)
+
+
+def penalty_transitions(
+    observation: torch.Tensor, proposal: torch.Tensor, desired_goal: torch.Tensor, penalty: float
+) -> TensorDict:
+    """Penalised proposals (thesis Section 4.3.2 "Special Cases", Section 4.3.4): a proposal
+    equal to the goal being pursued, already achieved by the current state, or never visited is
+    not pushed but stored as ``(s, proposal, penalty, s, g)`` with ``terminated`` True. The thesis
+    uses ``penalty = -(Hh + 1)``.
+
+    Args:
+        observation: ``[P, ds]`` states at proposal time.
+        proposal: ``[P, dg]`` the penalised proposals (the action).
+        desired_goal: ``[P, dg]`` the goal that was being pursued (top of the goal stack).
+        penalty: the reward.
+    """
+    for name, x in (("observation", observation), ("proposal", proposal), ("desired_goal", desired_goal)):
+        if not isinstance(x, torch.Tensor) or x.ndim != 2:
+            raise ValueError(f"{name} must be a 2-D tensor [P, dim], got {getattr(x, 'shape', type(x).__name__)}")
+    p = observation.shape[0]
+    if proposal.shape[0] != p or desired_goal.shape[0] != p:
+        raise ValueError(
+            f"observation, proposal and desired_goal must share P: got {observation.shape[0]}, "
+            f"{proposal.shape[0]}, {desired_goal.shape[0]}"
+        )
+    if proposal.shape[1] != desired_goal.shape[1]:
+        raise ValueError(f"proposal dim {proposal.shape[1]} differs from desired_goal dim {desired_goal.shape[1]}")
+    penalty = float(penalty)
+    if not math.isfinite(penalty):
+        raise ValueError(f"penalty must be finite, got {penalty}")
+    reward = torch.full((p, 1), penalty, dtype=torch.float32, device=observation.device)
+    return _transitions(observation, proposal, desired_goal, observation.clone(), reward, True)

@@ -1,0 +1,210 @@
+"""LRGP high-level transitions (thesis Section 4.3.2)."""
+import itertools
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from lrgp_torchrl.data.high_level import (
+    batched_high_level_transitions,
+    count_high_level_transitions,
+    high_level_transitions,
+    penalty_transitions,
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors: intra-op threads only add contention (10x slower on a shared 2-core box)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+A, B, C, D = range(4)
+
+
+def abcd_endpoints():
+    """Runs A -> B -> C -> D; states s_r = (10 r, -r), goals sgm(s_r) = (r,) so rows decode."""
+    r = torch.arange(4.0)
+    return TensorDict({"observation": torch.stack([10 * r, -r], -1), "achieved_goal": r.unsqueeze(-1)}, [4])
+
+
+def state(r):
+    return [10.0 * r, -float(r)]
+
+
+def rows(td):
+    """(state, action, goal, reward) rows as Python lists."""
+    return [
+        (o, a[0], g[0], rw[0])
+        for o, a, g, rw in zip(
+            td["observation"].tolist(), td["action"].tolist(), td["desired_goal"].tolist(),
+            td["next", "reward"].tolist(),
+        )
+    ]
+
+
+def test_monte_carlo_thesis_example():
+    td = high_level_transitions(abcd_endpoints(), "monte_carlo")
+    expected = [  # thesis Section 4.3.2: Q(A,B,B) = -1, ..., Q(A,B,D) = Q(A,C,D) = -3
+        (state(A), B, B, -1), (state(B), C, C, -1), (state(C), D, D, -1),
+        (state(A), B, C, -2), (state(B), C, D, -2),
+        (state(A), B, D, -3), (state(A), C, D, -3),
+    ]
+    assert td.batch_size == (7,)
+    assert rows(td) == expected
+    # the return is terminal: next state s_j, terminated and done, never truncated
+    assert td["next", "observation"].tolist() == [state(j) for _, _, j, _ in expected]
+    assert td["next", "desired_goal"].squeeze(-1).tolist() == [j for _, _, j, _ in expected]
+    assert td["next", "terminated"].all() and td["next", "done"].all() and not td["next", "truncated"].any()
+    for key in (("next", "reward"), ("next", "terminated"), ("next", "done"), ("next", "truncated")):
+        assert td[key].shape == (7, 1)
+    assert td["next", "reward"].dtype == torch.float32 and td["next", "terminated"].dtype == torch.bool
+
+
+def test_bellman_thesis_example():
+    td = high_level_transitions(abcd_endpoints(), "bellman")
+    expected = [  # Q(s, a, g) = r + max Q(s', a', g): r = -(k - i), s' = s_k
+        (state(A), B, B, -1), (state(B), C, C, -1), (state(C), D, D, -1),
+        (state(A), B, C, -1), (state(B), C, D, -1),
+        (state(A), B, D, -1), (state(A), C, D, -2),
+    ]
+    assert rows(td) == expected
+    assert td["next", "observation"].tolist() == [state(k) for _, k, _, _ in expected]
+    assert td["next", "desired_goal"].squeeze(-1).tolist() == [j for _, _, j, _ in expected]
+    assert td["next", "terminated"].squeeze(-1).tolist() == [k == j for _, k, j, _ in expected]
+    assert (td["next", "done"] == td["next", "terminated"]).all()
+
+
+def test_without_one_run_pairs():
+    td = high_level_transitions(abcd_endpoints(), one_run_pairs=False)
+    assert rows(td) == [(state(A), B, C, -2), (state(B), C, D, -2), (state(A), B, D, -3), (state(A), C, D, -3)]
+
+
+def brute_force(n, one_run_pairs):
+    triples = [(i, k, j) for i, k, j in itertools.product(range(n + 1), repeat=3) if i < k < j]
+    return triples + ([(i, i + 1, i + 1) for i in range(n)] if one_run_pairs else [])
+
+
+@pytest.mark.parametrize("one_run_pairs", [True, False])
+def test_counts_and_index_sets_match_brute_force(one_run_pairs):
+    for n in range(9):
+        r = torch.arange(n + 1.0)
+        ep = TensorDict({"observation": r.unsqueeze(-1), "achieved_goal": r.unsqueeze(-1)}, [n + 1])
+        td = high_level_transitions(ep, one_run_pairs=one_run_pairs)
+        got = sorted(zip(*(td[k].squeeze(-1).long().tolist() for k in ("observation", "action", "desired_goal"))))
+        assert got == sorted(brute_force(n, one_run_pairs)), n
+        assert count_high_level_transitions(n, one_run_pairs) == len(got)
+    # thesis Figure 5.6: fewer than 4^2 transitions for 4 runs, more than 6^2 for 6
+    assert count_high_level_transitions(4) < 16 < 36 < count_high_level_transitions(6)
+
+
+def test_count_rejects_bad_input():
+    with pytest.raises(ValueError, match="n_runs"):
+        count_high_level_transitions(-1)
+    with pytest.raises(TypeError, match="n_runs"):
+        count_high_level_transitions(2.5)
+
+
+@pytest.mark.parametrize("estimator", ["monte_carlo", "bellman"])
+@pytest.mark.parametrize("one_run_pairs", [True, False])
+def test_batched_equals_concatenated_single(estimator, one_run_pairs):
+    g = torch.Generator().manual_seed(0)
+    n_eps, length = 6, 7
+    endpoints = TensorDict(
+        {"observation": torch.randn(n_eps, length, 3, generator=g),
+         "achieved_goal": torch.randn(n_eps, length, 2, generator=g)},
+        [n_eps, length],
+    )
+    n_runs = torch.tensor([0, 6, 1, 3, 2, 6])
+    batched = batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs)
+    single = torch.cat(
+        [high_level_transitions(endpoints[e, : n + 1], estimator, one_run_pairs)
+         for e, n in enumerate(n_runs.tolist())]
+    )
+    assert batched.batch_size == (sum(count_high_level_transitions(n, one_run_pairs) for n in n_runs.tolist()),)
+    assert (batched == single).all()
+    # padding beyond n_runs is never read
+    endpoints[2, 2:] = endpoints[2, 2:].apply(lambda x: torch.full_like(x, float("nan")))
+    assert (batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs) == batched).all()
+
+
+def test_no_runs_gives_empty_transitions():
+    td = high_level_transitions(abcd_endpoints()[:1])
+    assert td.batch_size == (0,)
+    assert td["next", "reward"].shape == (0, 1) and td["observation"].shape == (0, 2)
+
+
+def test_bad_input_raises():
+    ep = abcd_endpoints()
+    with pytest.raises(ValueError, match="monte_carlo.*bellman"):
+        high_level_transitions(ep, "td_lambda")
+    with pytest.raises(KeyError, match="achieved_goal"):
+        high_level_transitions(ep.exclude("achieved_goal"))
+    with pytest.raises(ValueError, match="batch size"):
+        high_level_transitions(ep.unsqueeze(0))
+    batch = ep.unsqueeze(0)
+    with pytest.raises(ValueError, match="n_runs"):
+        batched_high_level_transitions(batch, torch.tensor([4]))
+    with pytest.raises(ValueError, match="n_runs"):
+        batched_high_level_transitions(batch, torch.tensor([1, 2]))
+    with pytest.raises(TypeError, match="integer"):
+        batched_high_level_transitions(batch, torch.tensor([1.0]))
+
+
+def test_penalty_transitions():
+    obs = torch.tensor([[1.0, 2.0, 0.0], [3.0, 4.0, 1.0]])
+    proposal = torch.tensor([[5.0, 5.0], [3.0, 4.0]])
+    goal = torch.tensor([[5.0, 5.0], [7.0, 7.0]])
+    td = penalty_transitions(obs, proposal, goal, penalty=-16.0)
+    assert td.batch_size == (2,)
+    assert (td["observation"] == obs).all() and (td["next", "observation"] == obs).all()
+    assert (td["action"] == proposal).all()
+    assert (td["desired_goal"] == goal).all() and (td["next", "desired_goal"] == goal).all()
+    assert (td["next", "reward"] == -16.0).all() and td["next", "reward"].shape == (2, 1)
+    assert td["next", "terminated"].all() and td["next", "done"].all() and not td["next", "truncated"].any()
+    # same keys as the expanded transitions: both go to one replay buffer
+    hl = high_level_transitions(TensorDict({"observation": obs, "achieved_goal": proposal}, [2]))
+    assert set(td.keys(True, True)) == set(hl.keys(True, True))
+    torch.cat([hl, td])
+    with pytest.raises(ValueError, match="share P"):
+        penalty_transitions(obs, proposal[:1], goal, -16.0)
+    with pytest.raises(ValueError, match="proposal"):
+        penalty_transitions(obs, proposal[0], goal, -16.0)
+    with pytest.raises(ValueError, match="finite"):
+        penalty_transitions(obs, proposal, goal, math.nan)
+
+
+def test_stock_loss_targets():
+    """A stock TorchRL loss (DDPGLoss, TD0, gamma 1) reads the transitions unchanged: Monte Carlo
+    targets are the returns, Bellman targets bootstrap from s_k unless k == j."""
+    from tensordict.nn import TensorDictSequential
+    from torch import nn
+    from torchrl.modules import MLP, Actor, ValueOperator
+    from torchrl.objectives import DDPGLoss, ValueEstimators
+
+    class Cat(nn.Module):
+        def __init__(self, n_in):
+            super().__init__()
+            self.mlp = MLP(in_features=n_in, out_features=1, num_cells=[8])
+
+        def forward(self, *x):
+            return self.mlp(torch.cat(x, -1))
+
+    torch.manual_seed(0)
+    actor = Actor(Cat(3), in_keys=["observation", "desired_goal"], out_keys=["action"])
+    value = ValueOperator(Cat(4), in_keys=["observation", "action", "desired_goal"])
+    loss = DDPGLoss(actor, value)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=1.0)
+
+    mc = high_level_transitions(abcd_endpoints(), "monte_carlo")
+    assert torch.allclose(loss(mc.clone())["target_value"], mc["next", "reward"].squeeze(-1))
+
+    bellman = high_level_transitions(abcd_endpoints(), "bellman")
+    with torch.no_grad():
+        bootstrap = TensorDictSequential(actor, value)(bellman["next"].clone())["state_action_value"]
+    terminated = bellman["next", "terminated"]
+    expected = bellman["next", "reward"] + torch.where(terminated, 0.0, bootstrap)
+    assert torch.allclose(loss(bellman.clone())["target_value"], expected.squeeze(-1))
