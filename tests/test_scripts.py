@@ -1,0 +1,442 @@
+"""The programs around train.py: evaluate.py, scripts/aggregate.py and the Hydra sweep presets
+(docs/sweeps.md), on tiny real training runs."""
+from __future__ import annotations
+
+import contextlib
+import csv
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["env.size=5", "train.episodes=20", "eval.every=10", "eval.episodes=5", "logger=none", "train.progress=none"]
+LRGP_METRICS = {"success_rate", "subgoals_mean", "subgoals_success_mean", "steps_success_mean",
+                "max_proposals_rate", "low_success_rate"}
+FLAT_METRICS = {"success_rate", "steps_success_mean"}
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:  # its parent package is missing
+        return False
+
+
+needs_joblib = pytest.mark.skipif(not _installed("hydra_plugins.hydra_joblib_launcher"),
+                                  reason="hydra-joblib-launcher is not installed (pip install -e '.[sweeps]')")
+
+
+def _module(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+evaluate = _module("lrgp_evaluate_script", ROOT / "evaluate.py")
+aggregate = _module("lrgp_aggregate_script", ROOT / "scripts" / "aggregate.py")
+
+
+def _env():
+    return {**os.environ, "RL_LOGGING_LEVEL": "WARNING", "PYTHONPATH": str(ROOT)}
+
+
+def _check(proc: subprocess.Popen | subprocess.CompletedProcess, what: str):
+    out, err = (proc.stdout, proc.stderr) if isinstance(proc, subprocess.CompletedProcess) else proc.communicate(timeout=180)
+    assert proc.returncode == 0, f"{what} failed ({proc.returncode}):\n{out}\n{err}"
+    return out
+
+
+def _train(run_dir: Path, *overrides: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "train.py", *TINY, *overrides, f"hydra.run.dir={run_dir}"], cwd=ROOT,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Three tiny training runs, trained at the same time: LRGP seeds 0 and 1, DDQN+HER seed 0."""
+    base = tmp_path_factory.mktemp("runs")
+    dirs = {"lrgp0": base / "lrgp0", "lrgp1": base / "lrgp1", "flat": base / "flat"}
+    procs = {"lrgp0": _train(dirs["lrgp0"], "seed=0"), "lrgp1": _train(dirs["lrgp1"], "seed=1"),
+             "flat": _train(dirs["flat"], "algo=ddqn_her", "seed=0")}
+    for name, p in procs.items():
+        _check(p, f"train.py ({name})")
+    for d in dirs.values():
+        assert (d / "eval.csv").is_file() and (d / "checkpoints" / "last.pt").is_file()
+    return dirs
+
+
+def _eval_rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "eval.csv") as f:
+        return list(csv.DictReader(f))
+
+
+# --- evaluate.py ----------------------------------------------------------------------------------
+def test_evaluate_cli_prints_metrics_writes_json_and_gif(runs, tmp_path):
+    out_json, gif = tmp_path / "m.json", tmp_path / "ep.gif"
+    proc = subprocess.run([sys.executable, "evaluate.py", str(runs["lrgp0"]), "--episodes", "6", "--json",
+                           str(out_json), "--gif", str(gif)], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                          timeout=180)
+    out = _check(proc, "evaluate.py")
+    table = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0] in LRGP_METRICS:
+            table[parts[0]] = parts[1]
+    assert set(table) == LRGP_METRICS
+    data = json.loads(out_json.read_text())
+    assert LRGP_METRICS <= set(data)
+    assert data["test_episodes"] == 6 and data["checkpoint_episode"] == 20
+    assert data["seed"] == 0 + 10000  # seed + eval.seed_offset by default
+    assert data["algorithm"] == "lrgp" and data["env"] == "minigrid_empty"
+    for k in LRGP_METRICS:  # the JSON holds the printed numbers
+        assert table[k] == evaluate._fmt(data[k] if data[k] is not None else float("nan"))
+    assert 0.0 <= data["success_rate"] <= 1.0 and data["success_rate"] * 6 == pytest.approx(round(data["success_rate"] * 6))
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames > 1
+        assert im.size == ((5 + 2) * 16, (5 + 2) * 16)
+
+
+def test_evaluate_is_deterministic_and_recording_changes_nothing(runs):
+    m1, frames1, info = evaluate.evaluate_run(runs["lrgp0"], episodes=4, seed=3)
+    m2, frames2, _ = evaluate.evaluate_run(runs["lrgp0"], episodes=4, seed=3, record=True)
+    assert info["seed"] == 3 and info["test_episodes"] == 4
+    assert frames1 == [] and len(frames2) >= 2
+    assert set(m1) == LRGP_METRICS
+    assert json.dumps(m1, sort_keys=True) == json.dumps(m2, sort_keys=True)  # NaN-safe equality
+    assert all(f.dtype == np.uint8 and f.shape == frames2[0].shape for f in frames2)
+
+
+def test_evaluate_flat_run(runs):
+    metrics, frames, info = evaluate.evaluate_run(runs["flat"], episodes=4, record=True)
+    assert info["algorithm"] == "ddqn_her"
+    assert set(metrics) == FLAT_METRICS
+    # reset frame + one per step of episode 0, which ends by the 8 * 5 step time limit
+    assert 2 <= len(frames) <= 8 * 5 + 1
+    m_plain, _, _ = evaluate.evaluate_run(runs["flat"], episodes=4)
+    assert json.dumps(m_plain, sort_keys=True) == json.dumps(metrics, sort_keys=True)
+
+
+def test_evaluate_missing_run_dir_errors_cleanly(tmp_path):
+    proc = subprocess.run([sys.executable, "evaluate.py", str(tmp_path / "nope")], cwd=ROOT, env=_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "does not exist" in proc.stderr and "nope" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_evaluate_other_errors(runs, tmp_path, capsys):
+    no_ckpt = tmp_path / "no_ckpt"
+    no_ckpt.mkdir()
+    shutil.copy(runs["lrgp0"] / "config.yaml", no_ckpt / "config.yaml")
+    assert evaluate.main([str(no_ckpt)]) == 2
+    assert "checkpoints/last.pt" in capsys.readouterr().err
+    not_a_run = tmp_path / "empty"
+    not_a_run.mkdir()
+    assert evaluate.main([str(not_a_run)]) == 2
+    assert "config.yaml" in capsys.readouterr().err
+    assert evaluate.main([str(runs["lrgp0"]), "--episodes", "0"]) == 2
+    assert "--episodes" in capsys.readouterr().err
+    if not _installed("imageio"):
+        assert evaluate.main([str(runs["lrgp0"]), "--mp4", str(tmp_path / "x.mp4")]) == 2
+        assert "imageio" in capsys.readouterr().err
+        assert not (tmp_path / "x.mp4").exists()
+
+
+# --- scripts/aggregate.py -------------------------------------------------------------------------
+def _table_rows(md: str) -> list[list[str]]:
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    return [[c.strip() for c in ln.strip("|").split("|")] for ln in lines[2:]]
+
+
+def _is_png(path: Path) -> bool:
+    return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_aggregate_two_seeds(runs, tmp_path, capsys):
+    md, png = tmp_path / "results.md", tmp_path / "curve.png"
+    assert aggregate.main([str(runs["lrgp0"]), str(runs["lrgp1"]), "--out", str(md), "--plot", str(png)]) == 0
+    rows = _table_rows(md.read_text())
+    assert len(rows) == 1  # only the seed differs: one group
+    group, n, seeds, episodes, final = rows[0][:5]
+    assert group == "lrgp minigrid_empty" and n == "2" and seeds == "0,1" and episodes == "20"
+    finals = [float(_eval_rows(runs[k])[-1]["success_rate"]) for k in ("lrgp0", "lrgp1")]
+    assert final == f"{np.mean(finals):.3f} ± {np.std(finals, ddof=1):.3f}"
+    assert _is_png(png)
+    capsys.readouterr()
+    assert aggregate.main([str(runs["lrgp0"]), str(runs["lrgp1"]), "--group-by", "seed"]) == 0
+    rows = _table_rows(capsys.readouterr().out)
+    assert [r[0] for r in rows] == ["seed=0", "seed=1"] and [r[1] for r in rows] == ["1", "1"]
+
+
+@needs_joblib
+def test_joblib_multirun_then_aggregate(tmp_path):
+    sweep = tmp_path / "multirun"
+    proc = subprocess.run([sys.executable, "train.py", "-m", "hydra/launcher=joblib_local", "seed=0,1", "env.size=5",
+                           "train.episodes=10", "eval.every=5", "eval.episodes=3", "logger=none", "train.progress=none",
+                           f"hydra.sweep.dir={sweep}"], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                          timeout=300)
+    out = _check(proc, "train.py -m hydra/launcher=joblib_local")
+    assert "Joblib.Parallel(n_jobs=2" in out + proc.stderr  # the preset's launcher ran the jobs
+    job_dirs = sorted(p.parent for p in sweep.rglob("eval.csv"))
+    assert len(job_dirs) == 2 and all((d / "summary.json").is_file() for d in job_dirs)
+    launcher = yaml.safe_load((sweep / "multirun.yaml").read_text())["hydra"]["launcher"]
+    assert launcher["_target_"].endswith("JoblibLauncher") and launcher["n_jobs"] == 2
+    md, png = tmp_path / "results.md", tmp_path / "curve.png"
+    ref = tmp_path / "ref.csv"
+    ref.write_text("episode,success_rate,wall_time_s\n5,0.1,1\n10,0.4,2\n")
+    assert aggregate.main([str(sweep), "--out", str(md), "--plot", str(png), "--reference", str(ref)]) == 0
+    rows = _table_rows(md.read_text())
+    assert len(rows) == 1 and rows[0][1] == "2" and rows[0][2] == "0,1" and rows[0][3] == "10"
+    assert _is_png(png)
+
+
+def _fake_run(path: Path, config: dict, episodes, success, wall=10.0):
+    path.mkdir(parents=True)
+    (path / "config.yaml").write_text(yaml.safe_dump(config))
+    with open(path / "eval.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "env_steps", "success_rate", "wall_time_s"])
+        for i, (e, s) in enumerate(zip(episodes, success)):
+            w.writerow([e, 100 * e, s, wall * (i + 1) / len(episodes)])
+    (path / "summary.json").write_text(json.dumps({"wall_time_s": wall, "success_auc": float(np.mean(success))}))
+
+
+def _cfg(seed, high="sac", noise=None, lr=3e-4):
+    c = {"algorithm": "lrgp", "seed": seed, "resume": None, "env": {"name": "minigrid_empty", "size": 15},
+         "agent": {"high": {"algorithm": high, "lr": lr, "kwargs": {}}}}
+    if noise is not None:
+        c["agent"]["high"]["kwargs"] = {"noise": noise}
+    return c
+
+
+def test_aggregate_groups_and_statistics(tmp_path):
+    ep = [10, 20, 30, 40]
+    _fake_run(tmp_path / "a0", _cfg(0), ep, [0.1, 0.5, 0.95, 0.9], wall=100)
+    _fake_run(tmp_path / "a1", _cfg(1), ep, [0.0, 0.3, 0.6, 0.7], wall=200)
+    # td3 runs also change agent.high.kwargs.noise: one grouping key, not two
+    _fake_run(tmp_path / "b0", _cfg(0, "td3", 0.1), ep, [0.2, 0.9, 1.0, 1.0])
+    _fake_run(tmp_path / "b1", _cfg(1, "td3", 0.1), [10, 25, 40], [0.0, 0.95, 1.0])
+    _fake_run(tmp_path / "sub" / "b2", _cfg(2, "td3", 0.1), ep, [0.0, 0.0, 0.9, 1.0])
+    (tmp_path / "pending").mkdir()  # a run that has not evaluated yet is skipped
+    (tmp_path / "pending" / "eval.csv").write_text("episode,success_rate\n")
+    runs = [r for r in map(aggregate.load_run, aggregate.find_runs([tmp_path])) if r is not None]
+    assert len(runs) == 5
+    assert aggregate.grouping_keys(runs) == ["agent.high.algorithm"]
+    groups = aggregate.group_runs(runs)
+    assert [g.label for g in groups] == ["agent.high.algorithm=sac", "agent.high.algorithm=td3"]
+    assert [len(g.runs) for g in groups] == [2, 3]
+    sac, td3 = (aggregate.summarize(g) for g in groups)
+    assert sac["final_success"] == pytest.approx((0.8, np.std([0.9, 0.7], ddof=1)))
+    assert sac["n_reached"] == 1 and sac["first_reaching"][0] == 30
+    assert sac["wall_time_s"][0] == pytest.approx(150)
+    assert td3["n_reached"] == 3 and td3["first_reaching"][0] == pytest.approx(np.mean([20, 25, 30]))
+    md = aggregate.markdown_table([sac, td3])
+    rows = _table_rows(md)
+    assert rows[0][5] == "30 (1/2 runs)" and rows[1][5] == "25"
+    # curves on the union of evaluation episodes, interpolated; min-max band
+    x, mean, lo, hi = aggregate.curve(groups[1])
+    assert list(x) == [10, 20, 25, 30, 40]
+    b1_at_20 = np.interp(20, [10, 25, 40], [0.0, 0.95, 1.0])
+    assert mean[1] == pytest.approx(np.mean([0.9, b1_at_20, 0.0]))
+    assert lo[1] == 0.0 and hi[1] == pytest.approx(0.9)
+    _, _, slo, shi = aggregate.curve(groups[1], band="std")
+    assert np.all(slo >= 0) and np.all(shi <= 1) and np.all(slo <= shi)
+    fig = aggregate.plot_curves(groups, tmp_path / "c.png", reference=(np.array([10, 40]), np.array([0.2, 0.8])),
+                                reference_label="author")
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert labels == ["agent.high.algorithm=sac (n=2)", "agent.high.algorithm=td3 (n=3)", "author"]
+    assert len(fig.axes[0].collections) == 2  # one spread band per group of more than one run
+    assert _is_png(tmp_path / "c.png")
+    by_lr = aggregate.group_runs(runs, ["agent.high.lr"])
+    assert len(by_lr) == 1 and len(by_lr[0].runs) == 5
+
+
+def test_aggregate_errors(tmp_path, capsys):
+    assert aggregate.main([str(tmp_path)]) == 2
+    assert "no eval.csv" in capsys.readouterr().err
+    _fake_run(tmp_path / "r", _cfg(0), [10], [0.5])
+    assert aggregate.main([str(tmp_path), "--group-by", "no.such.key"]) == 2
+    assert "no.such.key" in capsys.readouterr().err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("step,value\n1,2\n")
+    assert aggregate.main([str(tmp_path), "--plot", str(tmp_path / "p.png"), "--reference", str(bad)]) == 2
+    assert "episode" in capsys.readouterr().err
+    assert aggregate.main([str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+# --- Hydra presets --------------------------------------------------------------------------------
+# Stand-ins for the schemas of plugins that are not installed here, with the fields their docs
+# list (hydra-optuna-sweeper 1.2 / hydra-submitit-launcher 1.2, https://hydra.cc/docs/plugins/).
+# If a plugin is installed, its real schema is used instead.
+@dataclass
+class _TPESampler:
+    _target_: str = "optuna.samplers.TPESampler"
+    seed: Optional[int] = None
+    consider_prior: bool = True
+    prior_weight: float = 1.0
+    consider_magic_clip: bool = True
+    consider_endpoints: bool = False
+    n_startup_trials: int = 10
+    n_ei_candidates: int = 24
+    multivariate: bool = False
+    warn_independent_sampling: bool = True
+
+
+@dataclass
+class _OptunaSweeper:
+    _target_: str = "hydra_plugins.hydra_optuna_sweeper.optuna_sweeper.OptunaSweeper"
+    defaults: List[Any] = field(default_factory=lambda: [{"sampler": "tpe"}])
+    sampler: Any = "???"
+    direction: Any = "minimize"
+    storage: Optional[Any] = None
+    study_name: Optional[str] = None
+    n_trials: int = 20
+    n_jobs: int = 2
+    search_space: Optional[Dict[str, Any]] = None
+    params: Optional[Dict[str, str]] = None
+    custom_search_space: Optional[str] = None
+
+
+@dataclass
+class _SlurmQueue:
+    _target_: str = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    submitit_folder: str = "${hydra.sweep.dir}/.submitit/%j"
+    timeout_min: int = 60
+    cpus_per_task: Optional[int] = None
+    gpus_per_node: Optional[int] = None
+    tasks_per_node: int = 1
+    mem_gb: Optional[int] = None
+    nodes: int = 1
+    name: str = "${hydra.job.name}"
+    partition: Optional[str] = None
+    qos: Optional[str] = None
+    comment: Optional[str] = None
+    constraint: Optional[str] = None
+    exclude: Optional[str] = None
+    gres: Optional[str] = None
+    cpus_per_gpu: Optional[int] = None
+    gpus_per_task: Optional[int] = None
+    mem_per_gpu: Optional[str] = None
+    mem_per_cpu: Optional[str] = None
+    account: Optional[str] = None
+    signal_delay_s: int = 120
+    max_num_timeout: int = 0
+    additional_parameters: Dict[str, Any] = field(default_factory=dict)
+    array_parallelism: int = 256
+    setup: Optional[List[str]] = None
+
+
+@contextlib.contextmanager
+def _plugin_schemas(*entries):
+    """Register stand-in schemas (group, name, node) in Hydra's ConfigStore unless a real one
+    is there, and remove them afterwards."""
+    from hydra.core.config_store import ConfigStore
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance()  # installed plugins register their configs now
+    repo = ConfigStore.instance().repo
+    added = []
+
+    def folder(group):
+        d = repo
+        for part in group.split("/"):
+            d = d.get(part, {})
+        return d
+
+    for group, name, node in entries:
+        if f"{name}.yaml" not in folder(group):
+            ConfigStore.instance().store(group=group, name=name, node=node)
+            added.append((group, name))
+    try:
+        yield
+    finally:
+        for group, name in added:
+            folder(group).pop(f"{name}.yaml", None)
+
+
+def _compose(*overrides):
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=list(overrides), return_hydra_config=True)
+
+
+@needs_joblib
+def test_joblib_preset_extends_the_plugin_config():
+    cfg = _compose("hydra/launcher=joblib_local")
+    la = cfg.hydra.launcher
+    assert la._target_ == "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+    assert la.n_jobs == 2 and la.prefer == "processes"
+    assert "pre_dispatch" in la and "mmap_mode" in la  # the plugin's own keys come with it
+
+
+def test_optuna_preset_searches_the_documented_space():
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    from lrgp_torchrl.config import validate
+
+    raw = yaml.safe_load((ROOT / "conf" / "hydra" / "sweeper" / "optuna_lrgp.yaml").read_text())
+    assert raw["defaults"][0] == "optuna" and raw["direction"] == "maximize"
+    documented = {"agent.high.lr", "agent.low.lr", "lrgp.low_horizon", "exploration.decay", "agent.low.gamma"}
+    assert set(raw["params"]) == documented
+    assert all(k in (ROOT / "docs" / "sweeps.md").read_text() for k in documented)
+    with _plugin_schemas(("hydra/sweeper", "optuna", _OptunaSweeper), ("hydra/sweeper/sampler", "tpe", _TPESampler)):
+        cfg = _compose("hydra/sweeper=optuna_lrgp")
+    sw = cfg.hydra.sweeper
+    assert sw._target_.endswith("OptunaSweeper") and sw.direction == "maximize"
+    assert sw.sampler._target_ == "optuna.samplers.TPESampler" and sw.sampler.seed == 0
+    assert sw.n_trials > 0 and sw.n_jobs >= 1
+    parser = OverridesParser.create()
+    point = []
+    for key, value in sw.params.items():
+        default = OmegaConf.select(cfg, key, throw_on_missing=True)
+        assert default is not None, f"{key} is not a config key"
+        ov = parser.parse_override(f"{key}={value}")
+        assert ov.is_sweep_override(), f"{key}: {value} is not a sweep"
+        sweep = ov.value()
+        if ov.is_choice_sweep():
+            options = list(ov.sweep_iterator())
+            assert default in options, f"{key}: default {default} outside {options}"
+            point.append(f"{key}={options[-1]}")
+        else:
+            assert ov.is_interval_sweep()
+            assert sweep.start <= default <= sweep.end, f"{key}: default {default} outside [{sweep.start}, {sweep.end}]"
+            point.append(f"{key}={sweep.end}")
+    # a trial's overrides give a valid config
+    validate(_compose(*point))
+
+
+def test_submitit_preset_keys_are_the_plugins():
+    raw = yaml.safe_load((ROOT / "conf" / "hydra" / "launcher" / "submitit_slurm.yaml").read_text())
+    # (no "???" placeholders: merged onto the plugin's schema a missing value becomes the default)
+    assert "???" not in raw.values()
+    assert raw["_target_"] == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert "partition" in raw
+    assert isinstance(raw["timeout_min"], int) and isinstance(raw["cpus_per_task"], int)
+    assert set(raw) <= set(_SlurmQueue.__dataclass_fields__)
+    # the file has the plugin's config name: Hydra validates it against the plugin's schema
+    with _plugin_schemas(("hydra/launcher", "submitit_slurm", _SlurmQueue)), pytest.warns(UserWarning, match="schema"):
+        cfg = _compose("hydra/launcher=submitit_slurm", "hydra.launcher.partition=gpu")
+    la = cfg.hydra.launcher
+    assert la.partition == "gpu"
+    assert la.timeout_min == raw["timeout_min"] and la.cpus_per_task == raw["cpus_per_task"]
+    assert "mem_per_cpu" not in raw and la.mem_per_cpu is None  # the schema fills in what the file leaves out
