@@ -387,3 +387,26 @@ def test_collector_unbatched_env():
     stored = rb[:]
     assert stored["relabelled"].sum() * 3 == 2 * len(rb)
     check_rewards(stored)
+
+
+def test_steps_of_envs_that_did_not_act_are_not_appended():
+    """``valid=False`` (a hierarchical episode that ended on a proposal) ends the episode without
+    appending that env's step."""
+    from lrgp_torchrl.data.her import HindsightExperienceReplay
+
+    same = lambda a, b: (a == b).all(-1)  # noqa: E731
+
+    def step(t):
+        g = torch.tensor([[float(t), 0.0], [float(t), 1.0]])
+        nxt = TensorDict(achieved_goal=g + 1, desired_goal=torch.zeros(2, 2), reward=torch.zeros(2, 1),
+                         terminated=torch.zeros(2, 1, dtype=torch.bool), truncated=torch.zeros(2, 1, dtype=torch.bool),
+                         done=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2])
+        return TensorDict(achieved_goal=g, desired_goal=torch.zeros(2, 2), next=nxt, batch_size=[2])
+
+    her = HindsightExperienceReplay(same, 2, 10, n_relabel=1, generator=torch.Generator().manual_seed(0))
+    assert her.add(step(0), episode_end=torch.tensor([False, False])).batch_size[0] == 0
+    out = her.add(step(1), episode_end=torch.tensor([True, False]), valid=torch.tensor([False, True]))
+    # env 0's episode holds only its first step (its second was not valid)
+    assert out.batch_size[0] == 2 and (out["achieved_goal"][:, 1] == 0).all()
+    assert (out["achieved_goal"][:, 0] == 0).all()
+    assert her.lengths.tolist() == [0, 2]

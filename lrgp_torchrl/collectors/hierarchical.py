@@ -35,6 +35,7 @@ from torchrl.collectors import BaseCollector
 from ..data.high_level import batched_high_level_transitions, penalty_transitions
 from ..data.reachability import run_reachable_pairs
 from ..envs.base import GoalEnv
+from ..utils.timing import PhaseTimer
 from .goal_stack import GoalStack
 
 __all__ = ["HierarchicalCollector", "EPISODE_STATS"]
@@ -122,9 +123,12 @@ class HierarchicalCollector(BaseCollector):
         self.goal_achieved: Callable = env.goal_achieved
         # reachability keys: the full state for discrete spaces, sgm(s) for continuous ones (eq. A.1)
         self._reach_key = "observation" if env.state_space.discrete else "achieved_goal"
+        self._uses_negatives = bool(getattr(reachability, "learns_from_negatives", False))
         self.episodes = 0
         self.env_steps = 0
         self._td = None  # current observation tensordict of the env
+        #: time per phase (decide, act, her, expansion, reachability), when enabled (benchmarks)
+        self.timer = PhaseTimer(enabled=False)
 
     # ------------------------------------------------------------------------------------------
     # state
@@ -227,15 +231,17 @@ class HierarchicalCollector(BaseCollector):
     def _tick(self) -> TensorDictBase | None:
         s = self.s
         failed = torch.zeros_like(s["alive"])
-        failed = self._decide(failed)
+        with self.timer("decide"):
+            failed = self._decide(failed)
         acting = s["alive"] & s["in_run"] & ~failed
         td = self._td
         top = self.stack.top()
         obs, ag = td["observation"], td["achieved_goal"]
         B = obs.shape[0]
-        low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
-        action = low_td["action"]
-        nxt = self.env.step(TensorDict(action=action, batch_size=[B], device=self.device))["next"]
+        with self.timer("act"):
+            low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
+            action = low_td["action"]
+            nxt = self.env.step(TensorDict(action=action, batch_size=[B], device=self.device))["next"]
         next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
         env_terminated = nxt["terminated"].squeeze(-1) & acting
         env_truncated = nxt["truncated"].squeeze(-1) & acting
@@ -266,7 +272,8 @@ class HierarchicalCollector(BaseCollector):
             s["end_obs"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_obs, s["end_obs"][self._rows, n])
             s["end_ag"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_ag, s["end_ag"][self._rows, n])
             if self.train:
-                self._learn_reachability(run_end)
+                with self.timer("reachability"):
+                    self._learn_reachability(run_end, run_end & ~reached, top)
             self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
             s["in_run"] = s["in_run"] & ~run_end
             if not self.train:
@@ -286,7 +293,8 @@ class HierarchicalCollector(BaseCollector):
                                 done=(reached | env_truncated).unsqueeze(-1), batch_size=[B]),
                 batch_size=[B],
             )
-            self._write_low(low_step, acting, ended)
+            with self.timer("her"):
+                self._write_low(low_step, acting, ended)
         self._td = nxt.select("observation", "achieved_goal", "desired_goal")
         if not bool(ended.any()):
             return None
@@ -297,7 +305,8 @@ class HierarchicalCollector(BaseCollector):
             time_limit=env_truncated[ended] & ~success[ended], batch_size=[int(ended.sum())],
         )
         if self.train:
-            self._expand_high(ended)
+            with self.timer("expansion"):
+                self._expand_high(ended)
         self.episodes += stats.shape[0]
         s["alive"] = s["alive"] & ~ended
         if self.reset_finished:
@@ -306,12 +315,15 @@ class HierarchicalCollector(BaseCollector):
             self._start_episodes(ended)
         return stats
 
-    def _learn_reachability(self, run_end):
+    def _learn_reachability(self, run_end, run_failed, top):
+        """Positive pairs of every run that ended (Section 4.3.3, Figure 4.2); the (start, goal)
+        of runs that missed their goal are negatives, which only a learned classifier uses."""
         s = self.s
-        states, goals = run_reachable_pairs(
-            s["run_obs" if self._reach_key == "observation" else "run_ag"][run_end], s["run_ag"][run_end],
-            s["run_len"][run_end])
+        runs = s["run_obs" if self._reach_key == "observation" else "run_ag"]
+        states, goals = run_reachable_pairs(runs[run_end], s["run_ag"][run_end], s["run_len"][run_end])
         self.reachability.add(states, goals)
+        if self._uses_negatives and bool(run_failed.any()):
+            self.reachability.add_negative(runs[:, 0][run_failed], top[run_failed])
 
     def _write_low(self, low_step, acting, ended):
         if self.low_buffer is None:

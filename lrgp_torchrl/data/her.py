@@ -293,6 +293,8 @@ class HindsightExperienceReplay:
                 raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
                                  f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
         packed = self._pack(step)  # [B, T, F]
+        if T == 1:
+            return self._write_one(packed[:, 0], end[:, 0], valid[:, 0])
         t = torch.arange(T, device=self.device).expand(B, T)
         # position of each step in its episode: steps before the first end continue the pending
         # episode (which starts at -lengths), later ones start after the previous end
@@ -324,6 +326,26 @@ class HindsightExperienceReplay:
         self.lengths = torch.where(n_ends > 0, 0, self.lengths) + pending.sum(1)
         if not any_end:
             return self._empty()
+        return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
+                           self.n_relabel, self.generator)
+
+    def _write_one(self, packed: torch.Tensor, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
+        """The one-step case (a collector tick) without boolean indexing: one gather/scatter to
+        append, and the episode expansion only when some episode ends."""
+        L = self.max_episode_steps
+        env = torch.arange(packed.shape[0], device=self.device)
+        if bool((valid & (self.lengths >= L)).any()):
+            b = int((valid & (self.lengths >= L)).nonzero()[0])
+            raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
+                             f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
+        pos = self.lengths.clamp(max=L - 1)
+        self._episodes[env, pos] = torch.where(valid.unsqueeze(-1), packed, self._episodes[env, pos])
+        self.lengths = self.lengths + valid.long()
+        if not bool(end.any()):
+            return self._empty()
+        done_lengths = self.lengths[end]
+        done_episodes = self._episodes[end]
+        self.lengths = torch.where(end, 0, self.lengths)
         return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
                            self.n_relabel, self.generator)
 

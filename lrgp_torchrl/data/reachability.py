@@ -592,6 +592,9 @@ class MLPReachability:
     ``capacity`` pairs each).
     """
 
+    #: the collector feeds it the (start, goal) of runs that missed their goal
+    learns_from_negatives = True
+
     def __init__(self, state_space: Space, goal_space: Space, hidden=(128, 128), lr: float = 3e-4,
                  capacity: int = 100_000, device="cpu"):
         from torchrl.data import LazyTensorStorage, ReplayBuffer

@@ -1,0 +1,3 @@
+from .timing import PhaseTimer
+
+__all__ = ["PhaseTimer"]
