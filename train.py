@@ -31,7 +31,8 @@ def main(cfg: DictConfig) -> float:
     hc = HydraConfig.get()
     try:
         cfg, run_dir = resolve_resume(cfg, hc.runtime.output_dir, list(hc.overrides.task))
-        validate_all(cfg, choices=dict(hc.runtime.choices))
+        # a resumed run's config is the saved one: this command's (default) group choices say nothing about it
+        validate_all(cfg, choices=None if cfg.resume else dict(hc.runtime.choices))
     except (ConfigError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2)

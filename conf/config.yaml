@@ -40,7 +40,8 @@ hydra:
     dir: outputs/${env.name}/${algorithm}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    # job number and overrides, shortened (with a hash) when long: see lrgp_torchrl.config.safe_dirname
+    subdir: ${hydra.job.num}_${safe_dirname:${hydra.job.override_dirname}}
   job:
     chdir: false
     config:

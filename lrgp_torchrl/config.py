@@ -152,9 +152,27 @@ class Config:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
 
+def safe_dirname(name: str, max_len: int = 120) -> str:
+    """A directory name for a sweep job (the ``safe_dirname`` resolver of conf/config.yaml): ``name``
+    with path separators replaced, shortened to at most ``max_len`` characters (a prefix and a hash
+    of the whole) so that many overrides do not exceed the file system's 255-byte name limit."""
+    import hashlib
+
+    name = str(name).replace("/", "_").replace("\\", "_")
+    if len(name) <= max_len:
+        return name
+    digest = hashlib.sha1(name.encode()).hexdigest()[:10]
+    return f"{name[:max_len - 11]}_{digest}"
+
+
 def register_configs() -> None:
-    """Register the schema as ``config_schema`` (conf/config.yaml extends it)."""
+    """Register the schema as ``config_schema`` (conf/config.yaml extends it) and the
+    ``safe_dirname`` resolver (sweep job directories)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("safe_dirname"):
+        OmegaConf.register_new_resolver("safe_dirname", safe_dirname)
 
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
@@ -241,11 +259,16 @@ def check_agents_fit_env(cfg, env) -> None:
 
     discrete_actions = isinstance(env.action_spec, (Categorical, OneHot))
     low = cfg.agent.low.algorithm
-    key = "agent.low.algorithm"
-    if discrete_actions and low not in DISCRETE_ACTION_AGENTS:
-        _fail(key, f"{low!r} cannot act in {cfg.env.name}'s discrete action space; use one of {list(DISCRETE_ACTION_AGENTS)}")
-    if not discrete_actions and low not in CONTINUOUS_ACTION_AGENTS:
-        _fail(key, f"{low!r} cannot act in {cfg.env.name}'s continuous action space; use one of {list(CONTINUOUS_ACTION_AGENTS)}")
+    if cfg.algorithm == "lrgp":
+        key, what = "agent.low.algorithm", f"{low!r}"
+    else:  # a flat baseline: the user chose the agent through algo=
+        key, what = "algorithm", f"algo={cfg.algorithm} (its flat agent agent.low={low!r})"
+    ok = DISCRETE_ACTION_AGENTS if discrete_actions else CONTINUOUS_ACTION_AGENTS
+    if low not in ok:
+        kind = "discrete" if discrete_actions else "continuous"
+        alt = ([a for a in ALGORITHMS if a != "lrgp" and a.removesuffix("_her") in ok] if cfg.algorithm != "lrgp"
+               else list(ok))
+        _fail(key, f"{what} cannot act in {cfg.env.name}'s {kind} action space; use one of {alt}")
     if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not env.goal_space.discrete:
         _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {cfg.env.name}'s goal space is continuous")
 

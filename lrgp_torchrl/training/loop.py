@@ -19,7 +19,7 @@ from torchrl.collectors import Collector
 from ..collectors import HierarchicalCollector
 from . import builders
 from .checkpoint import latest_checkpoint, load_checkpoint, rng_state, save_atomic, set_rng_state
-from .metrics import episode_metrics
+from .metrics import EVAL_COLUMNS, episode_metrics
 from .progress import Progress
 from .run_files import EvalCSV, make_logger, write_summary
 
@@ -50,6 +50,17 @@ class _Learner:
 
     def sizes(self) -> dict:
         return {"low_buffer": len(self.low_buffer)}
+
+
+def _load_agent(agent, state: dict) -> None:
+    """``agent.load_state_dict(state)``, first materialising the losses' lazily registered buffers
+    (SACLoss's ``_target_entropy`` is registered on first use; ``nn.Module.load_state_dict`` does
+    not go through the loss's own de-lazifying ``load_state_dict``, so a fresh agent would reject
+    a trained agent's state as having an unexpected key)."""
+    for m in agent.modules():
+        if hasattr(type(m), "target_entropy"):
+            m.target_entropy  # noqa: B018
+    agent.load_state_dict(state)
 
 
 class LRGPLearner(_Learner):
@@ -116,8 +127,8 @@ class LRGPLearner(_Learner):
                 "collector": self.collector.state_dict(), "eval_collector": self.eval_collector.state_dict()}
 
     def load_state_dict(self, state: dict):
-        self.low.load_state_dict(state["low"])
-        self.high.load_state_dict(state["high"])
+        _load_agent(self.low, state["low"])
+        _load_agent(self.high, state["high"])
         self.low_buffer.load_state_dict(state["low_buffer"])
         self.high_buffer.load_state_dict(state["high_buffer"])
         self.reachability.load_state_dict(state["reachability"])
@@ -159,8 +170,9 @@ class FlatLearner(_Learner):
         self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
         self.her = builders.build_her(cfg, self.env, seed + 1)
         B = self.env.batch_size[0]
+        # the policy is a plain goal-conditioned actor: it needs no env transform (InitTracker, ...)
         self.collector = Collector(self.env, _ExplorationPolicy(self.low), frames_per_batch=B, total_frames=-1,
-                                   device=cfg.device)
+                                   device=cfg.device, auto_register_policy_transforms=False)
         self.collector.set_seed(seed + 2)
         self._env_steps = 0
 
@@ -190,19 +202,31 @@ class FlatLearner(_Learner):
         return evaluate_flat(self.eval_env, self.low)
 
     def state_dict(self) -> dict:
+        """Everything to continue exactly where it stopped: the agent, buffer, HER's pending
+        episodes, both envs' state and RNG, and the stock collector's counters and its carrier
+        (the observations the next step acts on: the collector has already reset the envs whose
+        episode ended, so the env state alone does not say what the policy sees next)."""
         return {"low": self.low.state_dict(), "low_buffer": self.low_buffer.state_dict(),
                 "her": self.her.state_dict() if self.her is not None else None,
-                "env_steps": self._env_steps, "env_rng": self.env.rng.get_state(),
-                "eval_env_rng": self.eval_env.rng.get_state()}
+                "env_steps": self._env_steps, "env": self.env.env_state(),
+                "eval_env": self.eval_env.env_state(),
+                "collector": {k: v for k, v in self.collector.state_dict().items()
+                              if k in ("frames", "iter", "traj_pool")},
+                "carrier": self.collector._carrier.to_dict()}
 
     def load_state_dict(self, state: dict):
-        self.low.load_state_dict(state["low"])
+        _load_agent(self.low, state["low"])
         self.low_buffer.load_state_dict(state["low_buffer"])
         if self.her is not None:
             self.her.load_state_dict(state["her"])
         self._env_steps = state["env_steps"]
-        self.env.rng.set_state(state["env_rng"])
-        self.eval_env.rng.set_state(state["eval_env_rng"])
+        self.env.load_env_state(state["env"])
+        self.eval_env.load_env_state(state["eval_env"])
+        c = self.collector
+        c._frames, c._iter = state["collector"]["frames"], state["collector"]["iter"]
+        if "traj_pool" in state["collector"]:
+            c._traj_pool.load_state_dict(state["collector"]["traj_pool"])
+        c._carrier.update(TensorDict(state["carrier"], batch_size=c._carrier.batch_size, device=c._carrier.device))
 
 
 class _ExplorationPolicy(torch.nn.Module):
@@ -293,7 +317,9 @@ def train(cfg, run_dir: str | Path) -> dict:
     learner.collector.shutdown()
     w = wall()
     auc = sum(s for _, s in curve) / len(curve) if curve else float("nan")
-    summary = {**{k: v for k, v in last_eval.items() if k not in ("episode", "wall_time_s", "env_steps")},
+    # every eval.csv metric column, null where it does not apply (a flat baseline), so that all runs'
+    # summaries have the same keys (design.md, "A training run writes")
+    summary = {**{k: last_eval.get(k) for k in EVAL_COLUMNS if k not in ("episode", "wall_time_s", "env_steps")},
                "episodes": episode, "env_steps": learner.env_steps, "wall_time_s": w,
                "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc}
     write_summary(run_dir / "summary.json", summary)

@@ -1,0 +1,260 @@
+"""The training program end to end: ``train.py`` run as a subprocess with tiny budgets.
+
+Every algorithm (lrgp, ddqn, ddqn_her, sac, sac_her) and every agent choice of both levels
+(agent.high = sac, td3, ddpg, ddqn; agent.low = ddqn on grids, sac on Pendulum) writes the files of
+design.md ("A training run writes"); a 2x2 multirun writes one run directory per job; a resumed run
+gives the same evaluations as an uninterrupted one; and a bad config fails before any training,
+with a non-zero exit code and a message naming the key. Whether a run *learns* is tested elsewhere.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: design.md, "A training run writes": the columns of eval.csv, in this order
+EVAL_COLUMNS = ["episode", "env_steps", "success_rate", "subgoals_mean", "subgoals_success_mean",
+                "steps_success_mean", "max_proposals_rate", "low_success_rate", "high_buffer", "low_buffer",
+                "reachable_size", "allowed_size", "wall_time_s"]
+#: columns that do not apply to a flat baseline (empty there)
+HIERARCHY_COLUMNS = ["subgoals_mean", "subgoals_success_mean", "max_proposals_rate", "low_success_rate",
+                     "high_buffer", "reachable_size", "allowed_size"]
+#: design.md: summary.json holds the final evaluation's metrics under the same names, and these
+SUMMARY_TOTALS = ["episodes", "env_steps", "wall_time_s", "episodes_per_s"]
+
+#: tiny networks and buffers, no logger, no progress output
+SMALL = ["agent.high.buffer_size=500", "agent.low.buffer_size=500", "agent.high.batch_size=16",
+         "agent.low.batch_size=16", "agent.high.hidden=[16,16]", "agent.low.hidden=[16,16]", "logger=none",
+         "train.progress=none"]
+TINY = ["train.episodes=20", "eval.every=10", "eval.episodes=5", *SMALL]
+GRID = ["env.size=5"]
+PENDULUM = ["env=pendulum", "env.max_steps=50"]
+
+
+def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "train.py", *args]
+    if run_dir is not None:
+        cmd.append(f"hydra.run.dir={run_dir}")
+    env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def start_train(*args: str, run_dir: Path) -> subprocess.Popen:
+    env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
+    return subprocess.Popen([sys.executable, "train.py", *args, f"hydra.run.dir={run_dir}"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait(proc: subprocess.Popen, timeout: float = 150) -> subprocess.CompletedProcess:
+    out, err = proc.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def assert_ok(res: subprocess.CompletedProcess):
+    assert res.returncode == 0, f"train.py failed ({res.returncode}):\n{res.stderr[-4000:]}"
+
+
+def read_eval(run_dir: Path) -> tuple[list[str], list[dict]]:
+    with open(run_dir / "eval.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames), list(reader)
+
+
+def check_run_files(run_dir: Path, *, episodes: int, every: int, algorithm: str, high: str | None = None,
+                    low: str | None = None):
+    """eval.csv, summary.json, checkpoints/last.pt and config.yaml of a finished run."""
+    header, rows = read_eval(run_dir)
+    assert header == EVAL_COLUMNS
+    expected = list(range(every, episodes + 1, every))
+    if not expected or expected[-1] != episodes:
+        expected.append(episodes)
+    assert [int(r["episode"]) for r in rows] == expected
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps == sorted(steps) and steps[0] > 0
+    hierarchical = algorithm == "lrgp"
+    for r in rows:
+        assert 0.0 <= float(r["success_rate"]) <= 1.0
+        assert float(r["wall_time_s"]) > 0
+        assert int(r["low_buffer"]) > 0
+        for c in HIERARCHY_COLUMNS:
+            if not hierarchical:
+                assert r[c] == "", f"flat baseline {algorithm}: column {c} should be empty, got {r[c]!r}"
+        if hierarchical:
+            for c in ("subgoals_mean", "max_proposals_rate", "high_buffer", "reachable_size"):
+                assert r[c] != "", f"lrgp: column {c} is empty"
+            assert int(r["high_buffer"]) > 0 and int(r["reachable_size"]) > 0
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    metric_names = [c for c in EVAL_COLUMNS if c not in ("episode", "env_steps", "wall_time_s")]
+    missing = set(metric_names + SUMMARY_TOTALS) - set(summary)
+    assert not missing, f"summary.json lacks {sorted(missing)}"
+    last = rows[-1]
+    assert summary["episodes"] == episodes
+    assert summary["env_steps"] == int(last["env_steps"])
+    assert summary["success_rate"] == pytest.approx(float(last["success_rate"]), abs=1e-5)
+    assert summary["low_buffer"] == int(last["low_buffer"])
+    assert summary["wall_time_s"] >= float(last["wall_time_s"]) * 0.999
+    assert summary["episodes_per_s"] == pytest.approx(episodes / summary["wall_time_s"], rel=1e-6)
+    if not hierarchical:
+        assert all(summary[c] is None for c in HIERARCHY_COLUMNS)
+
+    ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
+    assert ckpt["episode"] == episodes
+    assert {"learner", "rng", "curve", "config"} <= set(ckpt)
+
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    assert cfg.algorithm == algorithm
+    assert cfg.train.episodes == episodes
+    if high is not None:
+        assert cfg.agent.high.algorithm == high
+    if low is not None:
+        assert cfg.agent.low.algorithm == low
+    return rows, summary
+
+
+# --- every algorithm and every agent choice ---------------------------------------------------
+RUNS = {
+    # id: (overrides, algorithm, agent.high, agent.low)
+    "lrgp": (["algo=lrgp", *GRID], "lrgp", "sac", "ddqn"),
+    "ddqn": (["algo=ddqn", *GRID], "ddqn", None, "ddqn"),
+    "ddqn_her": (["algo=ddqn_her", *GRID, "train.num_envs=2"], "ddqn_her", None, "ddqn"),
+    "sac": (["algo=sac", *PENDULUM], "sac", None, "sac"),
+    "sac_her": (["algo=sac_her", *PENDULUM], "sac_her", None, "sac"),
+    "high_td3": (["agent.high=td3", *GRID], "lrgp", "td3", "ddqn"),
+    "high_ddpg": (["agent.high=ddpg", *GRID], "lrgp", "ddpg", "ddqn"),
+    "high_ddqn": (["agent.high=ddqn", *GRID, "train.num_envs=2"], "lrgp", "ddqn", "ddqn"),
+    # Pendulum: SAC at both levels (env/pendulum.yaml selects agent.low=sac)
+    "low_sac_pendulum": ([*PENDULUM], "lrgp", "sac", "sac"),
+}
+
+
+@pytest.mark.parametrize("name", list(RUNS))
+def test_run_writes_files(tmp_path, name):
+    overrides, algorithm, high, low = RUNS[name]
+    run_dir = tmp_path / "run"
+    res = run_train(*overrides, *TINY, run_dir=run_dir)
+    assert_ok(res)
+    check_run_files(run_dir, episodes=20, every=10, algorithm=algorithm, high=high, low=low)
+
+
+def test_readme_command(tmp_path):
+    """``python train.py env=minigrid_empty agent.high=sac`` exactly as written (15x15), with only
+    budget overrides appended."""
+    run_dir = tmp_path / "run"
+    res = run_train("env=minigrid_empty", "agent.high=sac", "train.episodes=10", "eval.every=5",
+                    "eval.episodes=5", *SMALL, run_dir=run_dir)
+    assert_ok(res)
+    check_run_files(run_dir, episodes=10, every=5, algorithm="lrgp", high="sac", low="ddqn")
+    assert OmegaConf.load(run_dir / "config.yaml").env.size == 15
+    assert "done: 10 episodes" in res.stdout
+
+
+def test_multirun_2x2(tmp_path):
+    sweep = tmp_path / "sweep"
+    res = run_train("-m", "seed=0,1", "agent.high=sac,td3", *GRID, "train.episodes=10", "eval.every=5",
+                    "eval.episodes=5", *SMALL, f"hydra.sweep.dir={sweep}")
+    assert_ok(res)
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert len(jobs) == 4, [p.name for p in jobs]
+    seen = set()
+    for job in jobs:
+        cfg = OmegaConf.load(job / "config.yaml")
+        seen.add((cfg.seed, cfg.agent.high.algorithm))
+        check_run_files(job, episodes=10, every=5, algorithm="lrgp", high=cfg.agent.high.algorithm, low="ddqn")
+        assert len(job.name) < 255
+    assert seen == {(0, "sac"), (0, "td3"), (1, "sac"), (1, "td3")}
+
+
+# --- resume -----------------------------------------------------------------------------------
+def _rows_but_wall_time(run_dir: Path) -> list[dict]:
+    _, rows = read_eval(run_dir)
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
+
+
+def _check_resume(tmp_path, overrides, half: int, full: int, every: int):
+    """A ``full``-episode run, and a ``half``-episode run resumed to ``full``: identical eval.csv
+    rows (all columns but wall_time_s) and final summaries."""
+    a, b = tmp_path / "uninterrupted", tmp_path / "resumed"
+    pa = start_train(*overrides, f"train.episodes={full}", run_dir=a)
+    pb = start_train(*overrides, f"train.episodes={half}", run_dir=b)
+    ra, rb = wait(pa), wait(pb)
+    assert_ok(ra)
+    assert_ok(rb)
+    assert [int(r["episode"]) for r in read_eval(b)[1]][-1] >= half
+    # the resumed invocation's own Hydra output dir is kept out of the repository
+    res = run_train(f"resume={b}", f"train.episodes={full}", run_dir=tmp_path / "resume_invocation")
+    assert_ok(res)
+    rows_a, rows_b = _rows_but_wall_time(a), _rows_but_wall_time(b)
+    assert [int(r["episode"]) for r in rows_b] == [int(r["episode"]) for r in rows_a]
+    assert rows_b == rows_a
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    timing = ("wall_time_s", "episodes_per_s")
+    assert {k: v for k, v in sb.items() if k not in timing} == {k: v for k, v in sa.items() if k not in timing}
+    assert OmegaConf.load(b / "config.yaml").train.episodes == full
+    assert torch.load(b / "checkpoints" / "last.pt", weights_only=False)["episode"] == sa["episodes"]
+    return rows_a
+
+
+def test_resume_gives_identical_evaluations(tmp_path):
+    """LRGP on a 5x5 grid: 200 episodes in one go == 100 episodes, then resume=<run dir>
+    train.episodes=200 (RNGs, replay buffers, env and eval env state, goal stacks and HER's pending
+    episodes all come from the checkpoint)."""
+    overrides = [*GRID, "eval.every=50", "eval.episodes=10", "agent.high.buffer_size=2000",
+                 "agent.low.buffer_size=2000", "agent.high.batch_size=32", "agent.low.batch_size=32",
+                 "agent.high.hidden=[32,32]", "agent.low.hidden=[32,32]", "agent.high.updates_per_episode=1",
+                 "agent.low.updates_per_episode=1", "logger=none", "train.progress=none"]
+    rows = _check_resume(tmp_path, overrides, half=100, full=200, every=50)
+    assert [int(r["episode"]) for r in rows] == [50, 100, 150, 200]
+    # the low buffer wrapped around before the checkpoint: its write cursor was restored too
+    assert int(rows[1]["low_buffer"]) == 2000
+
+
+def test_resume_flat_baseline_mid_episode(tmp_path):
+    """DDQN+HER on the stock Collector with 4 parallel envs: the checkpoint falls while 3 episodes
+    are in progress (the collector's carrier, the envs' state and HER's pending steps resume)."""
+    overrides = ["algo=ddqn_her", *GRID, "train.num_envs=4", "eval.every=25", "eval.episodes=5", *SMALL]
+    _check_resume(tmp_path, overrides, half=50, full=100, every=25)
+
+
+# --- bad configs fail fast --------------------------------------------------------------------
+BAD = {
+    "negative_horizon": (["lrgp.low_horizon=-1"], "lrgp.low_horizon"),
+    "unknown_estimator": (["lrgp.estimator=foo"], "lrgp.estimator"),
+    "ddqn_on_pendulum": (["env=pendulum", "agent.low=ddqn"], "agent.low"),
+    "sac_on_minigrid": (["algo=sac"], "algo=sac"),
+    "sac_her_on_minigrid": (["algo=sac_her", "env=minigrid_fourrooms"], "algo=sac_her"),
+    "ddqn_on_pendulum_flat": (["algo=ddqn", "env=pendulum"], "algo=ddqn"),
+    "wrong_key": (["foo=1"], "foo"),
+    "wrong_nested_key": (["train.foo=1"], "train.foo"),
+    "wrong_type": (["train.episodes=abc"], "train.episodes"),
+    "unknown_env": (["env.name=nope"], "env.name"),
+    "invalid_size": (["env.size=1"], "env.size"),
+}
+
+
+@pytest.mark.parametrize("name", list(BAD))
+def test_bad_config_fails_before_training(tmp_path, name):
+    overrides, key = BAD[name]
+    run_dir = tmp_path / "run"
+    res = run_train(*overrides, "train.episodes=5", "eval.episodes=5", "logger=none", "train.progress=none",
+                    run_dir=run_dir, timeout=60)
+    assert res.returncode != 0
+    assert key in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr, "a bad config should give a message, not a stack trace"
+    for written in ("eval.csv", "summary.json", "checkpoints", "config.yaml"):
+        assert not (run_dir / written).exists(), f"{written} was written: training started"
+
+
+def test_resume_rejects_a_missing_run_dir(tmp_path):
+    res = run_train(f"resume={tmp_path / 'nope'}", run_dir=tmp_path / "run", timeout=60)
+    assert res.returncode != 0
+    assert "resume" in res.stderr
