@@ -45,10 +45,10 @@ def run(algo: str, env: str, B: int, episodes: int, extra: list[str]) -> dict:
         summary = train(cfg, d, timer=timer)
         wall = time.perf_counter() - t0
     tot = dict(timer.totals)
-    collect = tot.get("tick", 0.0) - sum(tot.get(k, 0.0) for k in ("her", "expansion", "reachability"))
+    collect = tot.get("collect", 0.0) - sum(tot.get(k, 0.0) for k in ("her", "expansion", "reachability"))
     row = {"algo": algo, "B": B, "episodes": summary["episodes"], "wall_s": wall,
            "s_per_episode": wall / summary["episodes"], "env_steps_per_s": summary["env_steps"] / wall,
-           "updates_per_s": timer.counts.get("update_step", 0) / wall, "success": summary["success_rate"],
+           "updates_per_s": summary["updates"] / wall, "success": summary["success_rate"],
            "collect": collect, **{k: tot.get(k, 0.0) for k in PHASES if k != "collect"}}
     return row
 

@@ -6,9 +6,10 @@ Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_a
 - ``lean``: the default (fused AdamW, one foreach soft update);
 - ``lean+novmap`` (SAC only): ``deactivate_vmap=True`` on the stock SACLoss;
 - ``compile``: ``lean`` plus ``torch.compile`` of the loss forward and backward;
+- ``compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch (no TensorDict, no loss module), a floor.
 
-Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 200] [--no-compile]``
+Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]``
 """
 from __future__ import annotations
 
@@ -46,16 +47,17 @@ def make_batch(algorithm: str, generator: torch.Generator) -> TensorDict:
     }, [B])
 
 
-def time_it(step, iters: int, warmup: int) -> float:
-    for _ in range(warmup):
-        step()
-    best = float("inf")
-    for _ in range(3):  # best of 3 blocks: the machine is shared
-        t = time.perf_counter()
-        for _ in range(iters):
-            step()
-        best = min(best, (time.perf_counter() - t) / iters)
-    return best * 1e3
+def time_blocks(steps: dict, iters: int, rounds: int) -> dict:
+    """Best-of-``rounds`` ms per call of each step, the settings interleaved round by round so
+    that load from other processes on a shared machine hits them alike."""
+    best = {k: float("inf") for k in steps}
+    for _ in range(rounds):
+        for k, step in steps.items():
+            t = time.perf_counter()
+            for _ in range(iters):
+                step()
+            best[k] = min(best[k], (time.perf_counter() - t) / iters * 1e3)
+    return best
 
 
 def raw_update(algorithm: str, batch: TensorDict):
@@ -127,48 +129,55 @@ def raw_update(algorithm: str, batch: TensorDict):
     return step
 
 
+SETTINGS = {
+    "stock": dict(lean=False),
+    "lean": dict(),
+    "lean+novmap": dict(deactivate_vmap=True),
+    "compile": dict(compile=True),
+    "compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}),
+}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--iters", type=int, default=200)
+    parser.add_argument("--iters", type=int, default=50, help="updates per timed block")
+    parser.add_argument("--rounds", type=int, default=5, help="timed blocks per setting (best is kept)")
     parser.add_argument("--algorithms", nargs="+", default=["ddqn", "sac"])
-    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile setting (slow to build)")
+    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile settings (slow to build)")
     args = parser.parse_args(argv)
-    settings = {
-        "stock": dict(lean=False),
-        "lean": dict(),
-        "lean+novmap": dict(deactivate_vmap=True),
-        "compile": dict(compile=True),
-    }
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
         for algorithm in args.algorithms:
-            gen = torch.Generator().manual_seed(0)
-            batch = make_batch(algorithm, gen)
-            for setting, kw in settings.items():
+            batch = make_batch(algorithm, torch.Generator().manual_seed(0))
+            steps, build = {}, {}
+            # compiled agents share one code object: start each group with dynamo's cache empty so
+            # that its recompile limit (8 entries) is never reached (past it dynamo runs eagerly)
+            torch._dynamo.reset()
+            for setting, kw in SETTINGS.items():
                 if setting == "lean+novmap" and algorithm != "sac":
                     continue
-                if setting == "compile" and args.no_compile:
+                if setting.startswith("compile") and args.no_compile:
                     continue
                 torch.manual_seed(0)
                 agent = make_agent(algorithm, OBS, GOAL, ACTIONS[algorithm], **kw)
                 t0 = time.perf_counter()
-                agent.update(batch.clone())
-                agent.update(batch.clone())
-                first = time.perf_counter() - t0
-                ms = time_it(lambda: agent.update(batch), args.iters, warmup=10)
-                rows.append((threads, algorithm, setting, ms, first))
-                print(f"  threads={threads} {algorithm:5s} {setting:12s} {ms:7.3f} ms  (first two updates {first:.2f} s)",
-                      file=sys.stderr, flush=True)
+                for _ in range(3):  # warm-up (compiles)
+                    agent.update(batch)
+                build[setting] = time.perf_counter() - t0
+                steps[setting] = (lambda a: lambda: a.update(batch))(agent)
+                print(f"  threads={threads} {algorithm} {setting}: warm-up {build[setting]:.1f} s", file=sys.stderr, flush=True)
             torch.manual_seed(0)
-            step = raw_update(algorithm, batch)
-            rows.append((threads, algorithm, "raw", time_it(step, args.iters, warmup=10), 0.0))
-    print(f"\none update, batch {B}, hidden 4x128, torch {torch.__version__}, {os.cpu_count()} CPUs visible")
-    print(f"{'threads':>7} {'algo':>5} {'setting':>12} {'ms/update':>10} {'vs stock':>9}")
+            steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
+            for setting, ms in time_blocks(steps, args.iters, args.rounds).items():
+                rows.append((threads, algorithm, setting, ms, build[setting]))
+    print(f"\none update, batch {B}, hidden 4x128, torch {torch.__version__}, {os.cpu_count()} CPUs visible, "
+          f"best of {args.rounds} interleaved blocks of {args.iters}")
+    print(f"{'threads':>7} {'algo':>5} {'setting':>14} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
     stock = {(t, a): ms for t, a, s, ms, _ in rows if s == "stock"}
-    for t, a, s, ms, _ in rows:
-        print(f"{t:>7} {a:>5} {s:>12} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x")
+    for t, a, s, ms, b in rows:
+        print(f"{t:>7} {a:>5} {s:>14} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x {b:>10.1f}")
 
 
 if __name__ == "__main__":

@@ -17,8 +17,16 @@ Lean updates: by default the optimiser is the fused AdamW kernel and the soft up
 ``foreach`` lerp over all target parameters (the same arithmetic as ``SoftUpdate.step``); the
 finiteness check of the loss reads the value back on the host every ``check_every`` updates only
 (every update on CPU, where a read costs nothing) and still names the update that failed.
-``compile=True`` compiles the loss forward and backward with ``torch.compile``
-(see ``benchmarks/update_speed.py`` for what each setting buys).
+``compile=True`` compiles the loss forward and backward with ``torch.compile`` (opt-in: it takes
+10-30 s to build). ``benchmarks/update_speed.py`` measures what each setting buys; on the shared
+2-core CPU machine (batch 256, 4 x 128 networks, 1 thread) a DDQN update took 3.6 ms stock, 3.0 ms
+lean and 2.2 ms compiled (plain PyTorch arithmetic: 2.0 ms); a SAC update 12.0 ms stock, 10.7 ms
+lean, and compiled 12.1 ms by default but 9.3 ms with ``compile={"options": {"cpp.simdlen": 1}}``
+(on that machine inductor's vectorised bool-mask stores, which it uses to save ReLU masks for the
+backward pass, run ~15x slower than eager; arithmetic: 6.4 ms). With 2 threads SAC compiled
+reaches 7.6 ms (6.0 ms with ``cpp.simdlen`` 1). All compiled agents share one code object: past
+dynamo's recompile limit (8 graphs per process; TD3 needs two per agent) the extra ones silently
+run eagerly.
 """
 from __future__ import annotations
 
@@ -65,7 +73,7 @@ class Agent(nn.Module):
     def __init__(self, *, name: str, algorithm: str, policy: TensorDictModule, greedy: TensorDictModule,
                  loss_module, optimizer: torch.optim.Optimizer, target_updater: SoftUpdate,
                  action_spec: TensorSpec, egreedy: EGreedyModule | None = None, foreach_target_update: bool = True,
-                 compile: bool = False, check_every: int | None = None, policy_delay: int = 1):
+                 compile: bool | dict = False, check_every: int | None = None, policy_delay: int = 1):
         super().__init__()
         self.name, self.algorithm = name, algorithm
         self.policy, self.greedy, self.loss_module = policy, greedy, loss_module
@@ -88,8 +96,12 @@ class Agent(nn.Module):
             target_updater.init_()
         self.foreach_target_update = foreach_target_update
         self._foreach = self._foreach_lists() if foreach_target_update else None
-        self._loss_backward = torch.compile(self._loss_backward_eager) if compile else self._loss_backward_eager
-        self.compiled = compile
+        if compile:
+            kwargs = compile if isinstance(compile, dict) else {}
+            self._loss_backward = torch.compile(self._loss_backward_eager, **kwargs)
+        else:
+            self._loss_backward = self._loss_backward_eager
+        self.compiled = bool(compile)
 
     def _foreach_lists(self):
         """The (target, source) parameters ``SoftUpdate.step`` lerps, as flat lists for one
@@ -244,7 +256,7 @@ def _check_action_space(algorithm: str, action_spec: TensorSpec):
 
 def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name: str = "agent", gamma: float = 1.0,
                tau: float = 0.005, hidden: Sequence[int] = (128, 128, 128, 128), lr: float = 3e-4, alpha: float = 1.0,
-               fixed_alpha: bool = True, device="cpu", compile: bool = False, lean: bool = True,
+               fixed_alpha: bool = True, device="cpu", compile: bool | dict = False, lean: bool = True,
                **algo_kwargs) -> Agent:
     """Build an :class:`Agent` (defaults: thesis Appendix A, Tables A.1, A.2, A.4).
 
@@ -258,12 +270,14 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         gamma, tau, hidden, lr: discount, soft-update rate, hidden widths, AdamW learning rate.
         alpha, fixed_alpha: SAC's entropy weight (thesis: fixed at 1).
         device: where the networks live.
-        compile: ``torch.compile`` the loss forward and backward.
+        compile: ``torch.compile`` the loss forward and backward (a dict: keyword arguments
+            of ``torch.compile``, e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes
+            20-40 s on 2 CPU cores; see ``benchmarks/update_speed.py`` for when it pays.
         lean: fused AdamW and a single foreach soft update (``False``: the plain stock
             ``AdamW`` and ``SoftUpdate.step``, for comparison).
 
     Algorithm options (``algo_kwargs``):
-        ddqn: ``epsilon`` (initial, default 1.0), ``loss_function`` ("l2").
+        ddqn: ``epsilon`` (initial, default 0.65: the schedule's start), ``loss_function`` ("l2").
         sac: ``loss_function`` ("l2"), ``deactivate_vmap`` (False), ``skip_done_states`` (False).
         td3: ``exploration_noise`` (0.1), ``policy_noise`` (0.2), ``noise_clip`` (0.5), all as
             fractions of the action box's half-width; ``policy_delay`` (2); ``loss_function``.
@@ -293,7 +307,7 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
     action_spec = action_spec.to(device)
 
     if algorithm == "ddqn":
-        epsilon = float(algo_kwargs.pop("epsilon", 1.0))
+        epsilon = float(algo_kwargs.pop("epsilon", 0.65))
         n = action_spec.space.n
         greedy = QValueActor(GoalConditionedMLP(ob, gb, n, hidden=hidden), in_keys=OBS_KEYS, spec=action_spec)
         egreedy = EGreedyModule(action_spec, eps_init=epsilon, eps_end=epsilon)
@@ -318,6 +332,7 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
                            fixed_alpha=fixed_alpha, action_spec=action_spec,
                            deactivate_vmap=bool(algo_kwargs.pop("deactivate_vmap", False)),
                            skip_done_states=bool(algo_kwargs.pop("skip_done_states", False)))
+            _ = loss.target_entropy  # materialise SACLoss's lazy buffer so that state_dicts always match
             greedy = policy = actor
         else:
             sigma = float(algo_kwargs.pop("exploration_noise", 0.1))

@@ -50,7 +50,9 @@ class GoalProposer:
         expected = action_spec_for(agent.algorithm, space)
         spec = agent.action_spec
         if type(spec) is not type(expected) or spec.shape != expected.shape or (
-                isinstance(spec, Categorical) and spec.space.n != expected.space.n):
+                isinstance(spec, Categorical) and spec.space.n != expected.space.n) or (
+                isinstance(spec, Bounded) and not (torch.equal(spec.space.low.cpu(), expected.space.low)
+                                                   and torch.equal(spec.space.high.cpu(), expected.space.high))):
             raise ValueError(f"agent {agent.name!r} acts in {spec}, but goal space proposals need {expected}")
         self.agent, self.space = agent, space
         self.algorithm = agent.algorithm

@@ -20,6 +20,7 @@ from ..collectors import HierarchicalCollector
 from . import builders
 from .checkpoint import latest_checkpoint, load_checkpoint, rng_state, save_atomic, set_rng_state
 from .metrics import EVAL_COLUMNS, episode_metrics
+from ..utils.timing import PhaseTimer
 from .progress import Progress
 from .run_files import EvalCSV, make_logger, write_summary
 
@@ -34,6 +35,8 @@ class _Learner:
         self.schedule = builders.build_schedule(cfg)
         self.low = None
         self.low_buffer = None
+        #: gradient updates done (both levels)
+        self.updates = 0
 
     def set_episode(self, episode: int):
         eps = self.schedule(episode)
@@ -46,6 +49,7 @@ class _Learner:
             return None
         for _ in range(n):
             losses = agent.update(buffer.sample())
+        self.updates += n
         return losses
 
     def sizes(self) -> dict:
@@ -244,9 +248,10 @@ def _due(prev: int, now: int, every: int) -> bool:
     return every > 0 and now // every > prev // every
 
 
-def train(cfg, run_dir: str | Path) -> dict:
+def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     """Run (or resume) the training described by a validated ``cfg`` in ``run_dir``; returns
-    the summary (also written to ``summary.json``)."""
+    the summary (also written to ``summary.json``). ``timer`` (benchmarks) records the time of
+    each phase: collect (with the collector's own phases), updates, evaluation."""
     run_dir = Path(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(int(cfg.threads))
@@ -259,6 +264,7 @@ def train(cfg, run_dir: str | Path) -> dict:
         learner.load_state_dict(ckpt["learner"])
         set_rng_state(ckpt["rng"])
         episode, elapsed, curve = ckpt["episode"], ckpt["wall_time_s"], ckpt["curve"]
+        learner.updates = ckpt.get("updates", 0)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     csv_file = EvalCSV(run_dir / "eval.csv", resume_episode=episode if ckpt is not None else None)
     logger = make_logger(cfg.logger.backend, run_dir, f"{cfg.algorithm}_{cfg.env.name}_seed{seed}",
@@ -286,20 +292,31 @@ def train(cfg, run_dir: str | Path) -> dict:
 
     def checkpoint():
         save_atomic({"episode": episode, "wall_time_s": wall(), "curve": curve, "rng": rng_state(),
+                     "updates": learner.updates,
                      "learner": learner.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True)},
                     run_dir / "checkpoints" / "last.pt")
 
     learner.set_episode(episode)
     if episode < total:
-        for stats in learner.episodes():
+        timer = timer or PhaseTimer(enabled=False)
+        if isinstance(learner.collector, HierarchicalCollector):
+            learner.collector.timer = timer
+        episodes = learner.episodes()
+        while True:
+            with timer("collect"):
+                stats = next(episodes, None)
+            if stats is None:
+                break
             prev, n = episode, stats.shape[0]
             episode += n
             recent.extend(stats["success"].tolist())
             recent = recent[-100:]
             learner.set_episode(episode)
-            losses = learner.update(n)
+            with timer("updates"):
+                losses = learner.update(n)
             if _due(prev, episode, cfg.eval.every):
-                last_eval = evaluate()
+                with timer("evaluation"):
+                    last_eval = evaluate()
             if logger is not None and _due(prev, episode, cfg.train.log_every):
                 logger.log_scalar("train/success_rate", sum(recent) / len(recent), step=episode)
                 for k, v in losses.items():
@@ -321,6 +338,6 @@ def train(cfg, run_dir: str | Path) -> dict:
     # summaries have the same keys (design.md, "A training run writes")
     summary = {**{k: last_eval.get(k) for k in EVAL_COLUMNS if k not in ("episode", "wall_time_s", "env_steps")},
                "episodes": episode, "env_steps": learner.env_steps, "wall_time_s": w,
-               "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc}
+               "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc, "updates": learner.updates}
     write_summary(run_dir / "summary.json", summary)
     return summary
