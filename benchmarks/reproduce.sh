@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The measured runs behind docs/results.md, two at a time (2-core machine), each run single-threaded.
+#   bash benchmarks/reproduce.sh [OUT_DIR]        (default: runs/results)
+# Each line is one `python train.py ...` run; its eval.csv/summary.json/config.yaml land in OUT_DIR/<name>/.
+# Then: python scripts/aggregate.py OUT_DIR/<group>* --plot ... (see docs/results.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-runs/results}
+mkdir -p "$OUT"
+jobs() {
+  for s in 0 1 2; do
+    echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+  done
+  for s in 0 1 2; do
+    echo "lrgp_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
+    echo "ddqn_empty_s$s algo=ddqn env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
+    echo "ddqnher_empty_s$s algo=ddqn_her env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
+  done
+  echo "lrgp_pendulum_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+  echo "sac_pendulum_s0 algo=sac env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+}
+run_one() {
+  name=$1; shift
+  [ -f "$OUT/$name/summary.json" ] && { echo "skip $name (done)"; return 0; }
+  python train.py "$@" logger=none train.progress=lines train.log_every=500 hydra.run.dir="$OUT/$name" \
+    > "$OUT/$name.log" 2>&1 && echo "done $name" || echo "FAILED $name (see $OUT/$name.log)"
+}
+export -f run_one; export OUT
+jobs | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one "$@"' _
