@@ -25,3 +25,14 @@ def test_composition_example_runs():
     assert 0.0 <= success <= 1.0
     out = mod.lrgp_collector(episodes=20)
     assert out["episodes"] >= 20 and out["low_buffer"] > 0 and out["high_buffer"] > 0
+
+
+def test_readme_python_example_runs():
+    """The README's code example, with a smaller budget."""
+    readme = (ROOT / "README.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[0]
+    small = code.replace("total_frames=100_000", "total_frames=1024").replace("500_000", "5000")
+    assert small != code
+    scope: dict = {}
+    exec(compile(small, "README.md", "exec"), scope)
+    assert len(scope["rb"]) > 0
