@@ -15,14 +15,6 @@ from lrgp_torchrl.data.visited_goals import VisitedGoals
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors: intra-op threads only add contention (10x slower on a shared 2-core box)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def minigrid_spaces(size=15):
     return (Space(low=[0, 0, 0], high=[size - 1, size - 1, 3], discrete=True),
