@@ -176,3 +176,29 @@ def test_collector_rejects_bad_arguments():
         HierarchicalCollector(env, None, None, None, low_horizon=0, high_horizon=5)
     with pytest.raises(ValueError, match="run_limit"):
         HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, run_limit="steps")
+
+
+def test_never_visited_proposals_are_penalised():
+    from lrgp_torchrl.data import VisitedGoals
+
+    env = make_env("minigrid_fourrooms", batch_size=(2,), size=7, seed=5)
+    visited = VisitedGoals(env.goal_space)
+    wall = torch.tensor([[3.0, 0.0]])  # x = 7 // 2 is a wall column: never visited
+    assert env.walls[3, 0]
+    high = ScriptedHigh(lambda obs, g: wall.expand(obs.shape[0], 2).clone())
+    c = HierarchicalCollector(env, high, OracleLow(env), ConstReach(False), visited, low_horizon=4,
+                              high_horizon=3, low_buffer=rb(), high_buffer=rb(), seed=0)
+    stats = next(iter(c))
+    assert (stats["proposals"] == 4).all()
+    d = c.high_buffer[: len(c.high_buffer)]
+    assert len(d) == 3 * stats.shape[0] and (d["next", "reward"] == -4.0).all()
+    assert (d["action"] == wall).all()
+    # with epsilon 1 the history answers "allowed" regardless: the first proposal is pushed, and
+    # only the repeats (equal to the top goal, now the wall) are penalised
+    env2 = make_env("minigrid_fourrooms", batch_size=(2,), size=7, seed=5)
+    c2 = HierarchicalCollector(env2, high, OracleLow(env2), ConstReach(False), VisitedGoals(env2.goal_space),
+                               low_horizon=4, high_horizon=3, low_buffer=rb(), high_buffer=rb(), seed=0)
+    c2.epsilon = 1.0
+    next(iter(c2))
+    d2 = c2.high_buffer[: len(c2.high_buffer)]
+    assert len(d2) == 2 * 2 and (d2["desired_goal"] == wall).all()
