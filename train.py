@@ -44,5 +44,15 @@ def main(cfg: DictConfig) -> float:
     return float(summary["success_auc"])
 
 
+def _resume_run_dir(argv: list[str]) -> list[str]:
+    """A resumed run keeps Hydra's own files (.hydra/, train.log) inside the run it resumes
+    (``<run dir>/resumes/<date>``) instead of a new, nearly empty folder under outputs/."""
+    resume = [a.split("=", 1)[1] for a in argv if a.startswith("resume=")]
+    if resume and resume[-1] not in ("", "null") and not any(a.startswith("hydra.run.dir=") for a in argv):
+        argv = [*argv, f"hydra.run.dir={resume[-1]}/resumes/${{now:%Y-%m-%d_%H-%M-%S}}"]
+    return argv
+
+
 if __name__ == "__main__":
+    sys.argv = [sys.argv[0], *_resume_run_dir(sys.argv[1:])]
     main()

@@ -258,3 +258,15 @@ def test_resume_rejects_a_missing_run_dir(tmp_path):
     res = run_train(f"resume={tmp_path / 'nope'}", run_dir=tmp_path / "run", timeout=60)
     assert res.returncode != 0
     assert "resume" in res.stderr
+
+
+def test_resume_keeps_hydra_files_inside_the_resumed_run():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_script", REPO / "train.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    argv = mod._resume_run_dir(["resume=runs/a", "train.episodes=9"])
+    assert argv[-1].startswith("hydra.run.dir=runs/a/resumes/")
+    assert mod._resume_run_dir(["resume=runs/a", "hydra.run.dir=x"]) == ["resume=runs/a", "hydra.run.dir=x"]
+    assert mod._resume_run_dir(["seed=1"]) == ["seed=1"]
