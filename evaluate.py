@@ -111,28 +111,14 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
     torch.manual_seed(int(seed))
     learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, int(cfg.seed))
     try:
-        _load_agent(learner.low, state["low"])
+        learner.load_policy_state(state)
         if isinstance(learner, LRGPLearner):
-            _load_agent(learner.high, state["high"])
-            learner.reachability.load_state_dict(state["reachability"])
-            if learner.visited is not None:
-                learner.visited.load_state_dict(state["visited"])
             learner.eval_collector.generator.manual_seed(int(seed))
     except (KeyError, RuntimeError, TypeError) as err:
         raise EvaluationError(f"checkpoint {ckpt_path} does not match the run's config.yaml: "
                               f"{type(err).__name__}: {err}") from None
     info = {"checkpoint_episode": int(ckpt.get("episode", -1)), "test_episodes": episodes, "seed": int(seed)}
     return learner, cfg, info
-
-
-def _load_agent(agent, state: dict) -> None:
-    """``agent.load_state_dict(state)`` after materialising the losses' lazily registered buffers
-    (SACLoss registers ``_target_entropy`` on first use, so a fresh agent would reject a trained
-    agent's state as having an unexpected key)."""
-    for m in agent.modules():
-        if hasattr(type(m), "target_entropy"):
-            m.target_entropy  # noqa: B018
-    agent.load_state_dict(state)
 
 
 class _RecordingEnv:

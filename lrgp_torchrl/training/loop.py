@@ -56,17 +56,6 @@ class _Learner:
         return {"low_buffer": len(self.low_buffer)}
 
 
-def _load_agent(agent, state: dict) -> None:
-    """``agent.load_state_dict(state)``, first materialising the losses' lazily registered buffers
-    (SACLoss's ``_target_entropy`` is registered on first use; ``nn.Module.load_state_dict`` does
-    not go through the loss's own de-lazifying ``load_state_dict``, so a fresh agent would reject
-    a trained agent's state as having an unexpected key)."""
-    for m in agent.modules():
-        if hasattr(type(m), "target_entropy"):
-            m.target_entropy  # noqa: B018
-    agent.load_state_dict(state)
-
-
 class LRGPLearner(_Learner):
     """LRGP: the hierarchical collector feeding the low buffer (with HER) and the high buffer
     (transition expansion and penalties)."""
@@ -130,14 +119,19 @@ class LRGPLearner(_Learner):
                 "visited": self.visited.state_dict() if self.visited is not None else None,
                 "collector": self.collector.state_dict(), "eval_collector": self.eval_collector.state_dict()}
 
-    def load_state_dict(self, state: dict):
-        _load_agent(self.low, state["low"])
-        _load_agent(self.high, state["high"])
-        self.low_buffer.load_state_dict(state["low_buffer"])
-        self.high_buffer.load_state_dict(state["high_buffer"])
+    def load_policy_state(self, state: dict):
+        """What acting needs from a checkpoint (evaluation): both agents, the reachability table
+        and the visited-goal history."""
+        self.low.load_state_dict(state["low"])
+        self.high.load_state_dict(state["high"])
         self.reachability.load_state_dict(state["reachability"])
         if self.visited is not None:
             self.visited.load_state_dict(state["visited"])
+
+    def load_state_dict(self, state: dict):
+        self.load_policy_state(state)
+        self.low_buffer.load_state_dict(state["low_buffer"])
+        self.high_buffer.load_state_dict(state["high_buffer"])
         self.collector.load_state_dict(state["collector"])
         self.eval_collector.load_state_dict(state["eval_collector"])
 
@@ -218,8 +212,12 @@ class FlatLearner(_Learner):
                               if k in ("frames", "iter", "traj_pool")},
                 "carrier": self.collector._carrier.to_dict()}
 
+    def load_policy_state(self, state: dict):
+        """What acting needs from a checkpoint (evaluation): the agent."""
+        self.low.load_state_dict(state["low"])
+
     def load_state_dict(self, state: dict):
-        _load_agent(self.low, state["low"])
+        self.load_policy_state(state)
         self.low_buffer.load_state_dict(state["low_buffer"])
         if self.her is not None:
             self.her.load_state_dict(state["her"])
