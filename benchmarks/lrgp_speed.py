@@ -29,6 +29,8 @@ from lrgp_torchrl.config import register_configs, validate_all  # noqa: E402
 from lrgp_torchrl.training.loop import train  # noqa: E402
 from lrgp_torchrl.utils import PhaseTimer  # noqa: E402
 
+register_configs()
+
 PHASES = ("collect", "her", "expansion", "reachability", "updates", "evaluation")
 
 

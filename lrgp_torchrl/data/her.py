@@ -251,6 +251,9 @@ class HindsightExperienceReplay:
             valid = torch.as_tensor(valid, device=self.device, dtype=torch.bool).reshape(step.batch_size)
         else:
             valid = torch.ones(step.batch_size, dtype=torch.bool, device=self.device)
+        if step.batch_dims == nb == 1:  # one step of B envs: the collector's hot path
+            self._check_layout(step)
+            return self._write_one(self._pack(step), end, valid)
         if step.batch_dims == nb:  # one step -> a rollout of length 1
             step, end, valid = step.unsqueeze(-1), end.unsqueeze(-1), valid.unsqueeze(-1)
         if nb == 0:  # one env -> B = 1
@@ -281,17 +284,22 @@ class HindsightExperienceReplay:
             td.set(k, packed[..., off:off + n].reshape(*lead, *shape).to(dtype))
         return td
 
+    def _check_layout(self, step: TensorDictBase):
+        """Allocate the pending buffer from the first step; later steps must have the same entries."""
+        if self._episodes is None:
+            self._set_layout(step)
+            self._episodes = torch.zeros(step.batch_size[0], self.max_episode_steps, self._width,
+                                         dtype=torch.float64, device=self.device)
+            return
+        keys = set(step.keys(include_nested=True, leaves_only=True))
+        if keys != self._keys:
+            raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
+                             f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+
     def _write(self, step: TensorDictBase, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
         B, T = step.batch_size
         L = self.max_episode_steps
-        if self._episodes is None:
-            self._set_layout(step)
-            self._episodes = torch.zeros(B, L, self._width, dtype=torch.float64, device=self.device)
-        else:
-            keys = set(step.keys(include_nested=True, leaves_only=True))
-            if keys != self._keys:
-                raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
-                                 f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+        self._check_layout(step)
         packed = self._pack(step)  # [B, T, F]
         if T == 1:
             return self._write_one(packed[:, 0], end[:, 0], valid[:, 0])
@@ -350,12 +358,13 @@ class HindsightExperienceReplay:
                            self.n_relabel, self.generator)
 
     def _empty(self) -> TensorDictBase:
-        """The (cached) empty result: the output's entries with batch size [0]."""
+        """The empty result (the output's entries, batch size [0]); one shared, locked instance
+        (returned on most steps: a clone per step cost a quarter of a step's time)."""
         if getattr(self, "_empty_td", None) is None:
             none = torch.zeros(0, dtype=torch.long, device=self.device)
             self._empty_td = her_relabel(self._unpack(self._episodes[:0]), none, self.goal_achieved,
-                                         self.strategy, self.n_relabel, self.generator)
-        return self._empty_td.clone()
+                                         self.strategy, self.n_relabel, self.generator).lock_()
+        return self._empty_td
 
     # --- checkpoints -----------------------------------------------------------------------------
     def state_dict(self) -> dict:
