@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Tables and plots of docs/results.md from the runs of benchmarks/reproduce.sh.
+#   bash benchmarks/make_results.sh [RUNS_DIR]     (default: runs/results)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+R=${1:-runs/results}
+REF=../shared/reference
+agg() { python scripts/aggregate.py "$@"; }
+agg "$R"/lrgp_fourrooms_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15.md --plot docs/img/fourrooms15.png \
+    --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
+    --title "LRGP, FourRooms 15x15 (SAC high, DDQN low, Hl=4, Hh=15), 3 seeds, B=16"
+agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
+    --out docs/results/empty15.md --plot docs/img/empty15.png \
+    --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
+    --title "Simple MiniGrid Empty 15x15: LRGP vs DDQN vs DDQN+HER, 3 seeds each, B=16"
+agg "$R"/lrgp_pendulum_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --group-by algorithm \
+    --out docs/results/pendulum.md --plot docs/img/pendulum.png \
+    --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC vs SAC+HER, 2,000 episodes, seed 0, B=16"
+# keep the measured runs' small files next to the docs
+for d in "$R"/*/; do
+  n=$(basename "$d"); mkdir -p "docs/results/runs/$n"
+  cp "$d"/eval.csv "$d"/summary.json "$d"/config.yaml "docs/results/runs/$n/"
+done
