@@ -148,28 +148,16 @@ class _RecordingEnv:
 
 
 def _lrgp_episodes(collector, record: bool):
-    """The B test episodes of the evaluation collector (as its ``rollout_episodes``), drawing env 0
-    with its goal stack after each tick while its episode lasts."""
-    import torch
+    """The B test episodes of the evaluation collector, drawing env 0 with its goal stack after
+    the reset and after each tick while its episode lasts."""
+    frames = []
 
-    if not record:
-        return collector.rollout_episodes(), []
-    env = collector.env
+    def draw(c, alive):
+        if bool(alive[0]):
+            depth = int(c.stack.depth[0])
+            frames.append(c.env.render(index=0, goal_stack=c.stack.goals[0, :depth]))
 
-    def frame():
-        depth = int(collector.stack.depth[0])
-        return env.render(index=0, goal_stack=collector.stack.goals[0, :depth])
-
-    collector._init_state()
-    frames, out = [frame()], []
-    while bool(collector.s["alive"].any()):
-        was_alive = bool(collector.s["alive"][0])
-        stats = collector._tick()
-        if stats is not None:
-            out.append(stats)
-        if was_alive:
-            frames.append(frame())
-    return torch.cat(out), frames
+    return collector.rollout_episodes(on_tick=draw if record else None), frames
 
 
 def run_test_episodes(learner, record: bool = False) -> tuple[dict, list]:

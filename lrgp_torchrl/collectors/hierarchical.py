@@ -352,17 +352,26 @@ class HierarchicalCollector(BaseCollector):
 
     # ------------------------------------------------------------------------------------------
     # BaseCollector API
-    def rollout_episodes(self) -> TensorDictBase:
+    def rollout_episodes(self, on_tick: Callable | None = None) -> TensorDictBase:
         """Run each of the B envs for exactly one episode (no reset of finished envs) and return
-        the B episodes' statistics (evaluation)."""
+        the B episodes' statistics (evaluation).
+
+        ``on_tick(collector, alive)``, if given, is called after the reset and after every tick
+        with the mask of the envs whose episode was still running before it (e.g. to render
+        ``collector.stack``)."""
         keep, self.reset_finished = self.reset_finished, False
         try:
             self._init_state()
+            if on_tick is not None:
+                on_tick(self, self.s["alive"].clone())
             out = []
             while bool(self.s["alive"].any()):
+                alive = self.s["alive"].clone()
                 stats = self._tick()
                 if stats is not None:
                     out.append(stats)
+                if on_tick is not None:
+                    on_tick(self, alive)
             return torch.cat(out)
         finally:
             self.reset_finished = keep
