@@ -313,14 +313,12 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     if not saved.is_file() or not (run_dir / "checkpoints" / "last.pt").is_file():
         raise FileNotFoundError(f"resume={cfg.resume!r}: not a run directory with config.yaml and "
                                 f"checkpoints/last.pt")
-    from .envs import ENVS  # noqa: F401  (registry import keeps validation errors uniform)
-
     keep = []
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
         if key == "resume":
             continue
-        if "." not in key and key in ("env", "algo", "logger") or key in ("agent.high", "agent.low"):
+        if key in ("env", "algo", "logger", "agent.high", "agent.low"):
             _fail(key, f"a resumed run keeps its config groups; '{o}' cannot change them")
         keep.append(o.lstrip("+"))
     merged = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved), OmegaConf.from_dotlist(keep))

@@ -34,6 +34,8 @@ import operator
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from ._checks import check_counts
+
 __all__ = [
     "ESTIMATORS",
     "high_level_transitions",
@@ -160,13 +162,7 @@ def batched_high_level_transitions(
     _check_estimator(estimator)
     obs, goal = _endpoint_tensors(endpoints, 2)
     n_episodes, n_endpoints = endpoints.batch_size
-    n_runs = torch.as_tensor(n_runs, device=obs.device)
-    if n_runs.shape != (n_episodes,):
-        raise ValueError(f"n_runs must have shape [{n_episodes}] (one per episode), got {tuple(n_runs.shape)}")
-    if n_runs.is_floating_point() or n_runs.dtype == torch.bool:
-        raise TypeError(f"n_runs must be an integer tensor, got {n_runs.dtype}")
-    if n_episodes and (n_runs.min() < 0 or n_runs.max() > n_endpoints - 1):
-        raise ValueError(f"n_runs must lie in 0..{n_endpoints - 1} (L - 1), got {n_runs.tolist()}")
+    n_runs = check_counts("n_runs", n_runs, n_episodes, n_endpoints - 1, obs.device)
 
     table = _index_table(n_endpoints, one_run_pairs, obs.device)  # [T, 3]
     valid = table[:, 2].unsqueeze(0) <= n_runs.unsqueeze(1)  # [E, T]

@@ -29,6 +29,8 @@ import math
 
 import torch
 from tensordict import TensorDict
+
+from ._checks import check_counts
 from torch import nn
 
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
@@ -133,13 +135,7 @@ def run_reachable_pairs(
             f"run_states {tuple(run_states.shape)} and run_goals {tuple(run_goals.shape)} differ in [E, L]"
         )
     n_runs, n_states = run_states.shape[:2]
-    run_lengths = torch.as_tensor(run_lengths, device=run_states.device)
-    if run_lengths.shape != (n_runs,):
-        raise ValueError(f"run_lengths must have shape [{n_runs}], got {tuple(run_lengths.shape)}")
-    if run_lengths.is_floating_point() or run_lengths.dtype == torch.bool:
-        raise TypeError(f"run_lengths must be an integer tensor, got {run_lengths.dtype}")
-    if n_runs and (run_lengths.min() < 0 or run_lengths.max() > n_states - 1):
-        raise ValueError(f"run_lengths must lie in 0..{n_states - 1} (L - 1), got {run_lengths.tolist()}")
+    run_lengths = check_counts("run_lengths", run_lengths, n_runs, n_states - 1, run_states.device)
     table = _pair_table(n_states, run_states.device)
     valid = table[:, 1].unsqueeze(0) <= run_lengths.unsqueeze(1)  # [E, T]
     e, t = valid.nonzero(as_tuple=True)
