@@ -58,6 +58,9 @@ class AgentConfig:
     #: network updates per training episode
     updates_per_episode: int = 5
     compile: bool = False
+    #: fused update arithmetic for DDQN / SAC (same losses as the stock TorchRL modules, fewer ops;
+    #: lrgp_torchrl/modules/fused.py); other algorithms always run their stock loss
+    fused: bool = True
     #: extra keyword arguments of the agent factory (e.g. exploration noise of TD3/DDPG)
     kwargs: dict = field(default_factory=dict)
 

@@ -202,3 +202,23 @@ def test_never_visited_proposals_are_penalised():
     next(iter(c2))
     d2 = c2.high_buffer[: len(c2.high_buffer)]
     assert len(d2) == 2 * 2 and (d2["desired_goal"] == wall).all()
+
+
+def test_direct_env_steps_collect_what_public_steps_collect():
+    """Goal envs are stepped through ``step_next`` (``_step`` directly); anything else through
+    ``EnvBase.step``: both give the same episodes and buffers."""
+    outs = []
+    for public in (False, True):
+        env = make_env("minigrid_fourrooms", batch_size=(3,), size=9, seed=4)
+        high = ScriptedHigh(lambda obs, g: torch.where(obs[:, :1] < 4, g, obs[:, :2]))
+        c = collector(env, high, ConstReach(True), hh=4, hl=3, episodes_per_batch=6)
+        if public:
+            c._env_step = lambda td, env=env: env.step(td)["next"]
+        else:
+            assert c._env_step == env.step_next
+        it = iter(c)
+        stats = torch.cat([next(it)["success"] for _ in range(3)])
+        outs.append((stats, c.low_buffer[: len(c.low_buffer)], c.high_buffer[: len(c.high_buffer)]))
+    (s0, l0, h0), (s1, l1, h1) = outs
+    assert torch.equal(s0, s1) and len(l0) == len(l1) > 0 and len(h0) == len(h1)
+    assert (l0 == l1).all() and (h0 == h1).all()

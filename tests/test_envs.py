@@ -368,3 +368,26 @@ def test_gym_adapter_bad_input():
         make_gym_goal_env("CartPole-v1")
     with pytest.raises(ValueError, match="autoreset_mode"):
         GymGoalEnv(gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("TinyGoal-v0")] * 2))
+
+
+@pytest.mark.parametrize("name", ["minigrid_empty", "minigrid_fourrooms", "pendulum"])
+@pytest.mark.parametrize("batch", [(), (4,)])
+def test_step_next_equals_step(name, batch):
+    envs = [make_env(name, batch_size=batch, seed=3) for _ in range(2)]
+    tds = [env.reset() for env in envs]
+    torch.manual_seed(0)
+    for _ in range(30):
+        action = envs[0].action_spec.rand()
+        via_step = envs[0].step(tds[0].set("action", action.clone()))["next"]
+        direct = envs[1].step_next(tds[1].set("action", action.clone()))
+        assert set(via_step.keys(True, True)) == set(direct.keys(True, True))
+        for key in via_step.keys(True, True):
+            assert torch.equal(via_step[key], direct[key]), key
+        done = via_step["done"].reshape(batch)
+        if bool(done.any()):
+            mask = done.reshape(*batch, 1)
+            tds = [env.reset(TensorDict(_reset=mask, batch_size=batch)) for env in envs]
+        else:
+            tds = [via_step.clone(), direct.clone()]
+    with pytest.raises(KeyError, match="action"):
+        envs[1].step_next(tds[1].exclude("action"))

@@ -121,6 +121,10 @@ class HierarchicalCollector(BaseCollector):
             self.generator.manual_seed(seed)
         self.goal_space = env.goal_space
         self.goal_achieved: Callable = env.goal_achieved
+        # our goal envs step without EnvBase.step's bookkeeping; anything else (e.g. a TransformedEnv
+        # around one) through its public step
+        self._env_step: Callable = (env.step_next if isinstance(env, GoalEnv)
+                                    else lambda td: env.step(td).get("next"))
         # reachability keys: the full state for discrete spaces, sgm(s) for continuous ones (eq. A.1)
         self._reach_key = "observation" if env.state_space.discrete else "achieved_goal"
         self._uses_negatives = bool(getattr(reachability, "learns_from_negatives", False))
@@ -241,7 +245,7 @@ class HierarchicalCollector(BaseCollector):
         with self.timer("act"):
             low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
             action = low_td["action"]
-            nxt = self.env.step(TensorDict(action=action, batch_size=[B], device=self.device))["next"]
+            nxt = self._env_step(TensorDict(action=action, batch_size=[B], device=self.device))
         next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
         env_terminated = nxt["terminated"].squeeze(-1) & acting
         env_truncated = nxt["truncated"].squeeze(-1) & acting
@@ -279,7 +283,7 @@ class HierarchicalCollector(BaseCollector):
             if not self.train:
                 stuck = run_end & ~moved
         if self.train and self.visited_goals is not None:
-            self.visited_goals.add(next_ag[acting])
+            self.visited_goals.add(next_ag[acting], check=False)
 
         success = acting & ((self.stack.depth == 0) | env_terminated)
         ended = (s["alive"] & failed) | success | env_truncated | stuck

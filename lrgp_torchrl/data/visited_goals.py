@@ -45,11 +45,14 @@ class VisitedGoals:
         """Number of entries: distinct cells (discrete), stored goals (continuous)."""
         return len(self._table)
 
-    def add(self, goals: torch.Tensor):
-        """Add visited goals ``[P, dg]`` (the achieved goals of visited states)."""
-        goals = _check_points(goals, self.goal_space.dim, "goals").to(self.device)
+    def add(self, goals: torch.Tensor, check: bool = True):
+        """Add visited goals ``[P, dg]`` (the achieved goals of visited states). ``check=False``
+        skips the validation (and its host sync) for goals an env of this goal space produced."""
+        if check:
+            goals = _check_points(goals, self.goal_space.dim, "goals")
+        goals = goals.to(self.device)
         if self.goal_space.discrete:
-            if not bool(_in_space(self.goal_space, goals).all()):
+            if check and not bool(_in_space(self.goal_space, goals).all()):
                 raise ValueError("goals must be integer points of the discrete goal space")
             self._table.add(self.goal_space.index(goals))
         else:

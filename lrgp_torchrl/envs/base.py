@@ -73,6 +73,17 @@ class GoalEnv(EnvBase):
         self.full_done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(),
                                         shape=bs, device=self.device)
 
+    def step_next(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The ``"next"`` tensordict of :meth:`step` (observation, goals, reward, done flags).
+
+        For hot loops (the hierarchical collector steps once per tick): a goal env's ``_step``
+        already writes every key and flag that ``EnvBase.step`` would add, so this calls it directly
+        and skips ``step``'s per-call bookkeeping (about a third of a step at batch 1). The result
+        equals ``step(tensordict)["next"]`` (tests/test_envs.py)."""
+        if "action" not in tensordict.keys():
+            raise KeyError(f"{type(self).__name__}.step_next needs an 'action' entry, got keys {list(tensordict.keys())}")
+        return self._step(tensordict)
+
     def _reset_mask(self, tensordict: TensorDictBase | None) -> torch.Tensor:
         """Which envs to reset: the ``_reset`` entry if there is one, else all of them."""
         if tensordict is not None and "_reset" in tensordict.keys():

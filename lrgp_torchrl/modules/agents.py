@@ -42,6 +42,7 @@ from torchrl.modules import (Actor, AdditiveGaussianModule, EGreedyModule, Proba
                              TanhNormal, ValueOperator)
 from torchrl.objectives import DDPGLoss, DQNLoss, SACLoss, SoftUpdate, TD3Loss
 
+from .fused import fused_update
 from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
 
 __all__ = ["Agent", "make_agent", "ALGORITHMS", "DISCRETE_ALGORITHMS", "CONTINUOUS_ALGORITHMS"]
@@ -73,7 +74,8 @@ class Agent(nn.Module):
     def __init__(self, *, name: str, algorithm: str, policy: TensorDictModule, greedy: TensorDictModule,
                  loss_module, optimizer: torch.optim.Optimizer, target_updater: SoftUpdate,
                  action_spec: TensorSpec, egreedy: EGreedyModule | None = None, foreach_target_update: bool = True,
-                 compile: bool | dict = False, check_every: int | None = None, policy_delay: int = 1):
+                 compile: bool | dict = False, check_every: int | None = None, policy_delay: int = 1,
+                 fused: bool = False):
         super().__init__()
         self.name, self.algorithm = name, algorithm
         self.policy, self.greedy, self.loss_module = policy, greedy, loss_module
@@ -96,12 +98,23 @@ class Agent(nn.Module):
             target_updater.init_()
         self.foreach_target_update = foreach_target_update
         self._foreach = self._foreach_lists() if foreach_target_update else None
+        self._fused = fused_update(loss_module) if fused and not compile else None
+        # acting through the fused networks too: same networks, same random draws as the stock
+        # policy modules, without their TensorDict and distribution machinery (per env step)
+        self._fast_act = self._fused is not None and (algorithm == "sac" or isinstance(action_spec, Categorical))
         if compile:
             kwargs = compile if isinstance(compile, dict) else {}
             self._loss_backward = torch.compile(self._loss_backward_eager, **kwargs)
+        elif self._fused is not None:
+            self._loss_backward = self._fused
         else:
             self._loss_backward = self._loss_backward_eager
         self.compiled = bool(compile)
+
+    @property
+    def fused(self) -> bool:
+        """Whether updates run the fused arithmetic of :mod:`lrgp_torchrl.modules.fused`."""
+        return self._fused is not None
 
     def _foreach_lists(self):
         """The (target, source) parameters ``SoftUpdate.step`` lerps, as flat lists for one
@@ -119,6 +132,8 @@ class Agent(nn.Module):
         self._finite_log = fn(self._finite_log)
         if self.foreach_target_update:
             self._foreach = self._foreach_lists()
+        if getattr(self, "_fused", None) is not None:
+            self._fused.refresh()
         return out
 
     # --- acting ----------------------------------------------------------------------------------
@@ -144,6 +159,11 @@ class Agent(nn.Module):
         if obs.shape[:-1] != td.batch_size or goal.shape[:-1] != td.batch_size:
             raise ValueError(f"{self.name}: the tensordict's batch_size {tuple(td.batch_size)} must be the leading dims of "
                              f"observation {tuple(obs.shape)} and desired_goal {tuple(goal.shape)}")
+        if self._fast_act:
+            x = torch.cat([obs, goal], -1)
+            action = self._fused.act(x.reshape(-1, x.shape[-1]), explore,
+                                     None if self.egreedy is None else self.egreedy.eps)
+            return td.set("action", action.reshape((*td.batch_size, *self.action_spec.shape)))
         with set_exploration_type(ExplorationType.RANDOM if explore else ExplorationType.DETERMINISTIC):
             return (self.policy if explore else self.greedy)(td)
 
@@ -256,7 +276,7 @@ def _check_action_space(algorithm: str, action_spec: TensorSpec):
 
 def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name: str = "agent", gamma: float = 1.0,
                tau: float = 0.005, hidden: Sequence[int] = (128, 128, 128, 128), lr: float = 3e-4, alpha: float = 1.0,
-               fixed_alpha: bool = True, device="cpu", compile: bool | dict = False, lean: bool = True,
+               fixed_alpha: bool = True, device="cpu", compile: bool | dict = False, lean: bool = True, fused: bool = True,
                **algo_kwargs) -> Agent:
     """Build an :class:`Agent` (defaults: thesis Appendix A, Tables A.1, A.2, A.4).
 
@@ -365,4 +385,4 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
     updater = SoftUpdate(loss, tau=tau)
     return Agent(name=name, algorithm=algorithm, policy=policy, greedy=greedy, loss_module=loss, optimizer=optimizer,
                  target_updater=updater, action_spec=action_spec, egreedy=egreedy, foreach_target_update=lean,
-                 compile=compile, check_every=check_every, policy_delay=policy_delay)
+                 compile=compile, check_every=check_every, policy_delay=policy_delay, fused=fused and lean)

@@ -31,7 +31,8 @@ def build_env(cfg, batch: int, seed: int):
 
 def _agent_kwargs(acfg, name: str, device) -> dict:
     kw = dict(name=name, gamma=float(acfg.gamma), tau=float(acfg.tau), hidden=tuple(int(h) for h in acfg.hidden),
-              lr=float(acfg.lr), device=device, compile=bool(acfg.compile), **dict(acfg.kwargs))
+              lr=float(acfg.lr), device=device, compile=bool(acfg.compile),
+              fused=bool(acfg.fused), **dict(acfg.kwargs))
     if acfg.algorithm == "sac":
         kw.update(alpha=float(acfg.alpha), fixed_alpha=bool(acfg.fixed_alpha))
     return kw

@@ -19,7 +19,8 @@ EVAL_COLUMNS = (
 
 
 def _mean(x) -> float:
-    return float(x.float().mean()) if x.numel() else math.nan
+    # summed in float64 and divided in Python: 45 successes of 50 is 0.9, not float32's 0.8999999761
+    return float(x.double().sum()) / x.numel() if x.numel() else math.nan
 
 
 def episode_metrics(stats: TensorDictBase) -> dict:

@@ -1,0 +1,263 @@
+"""Fused update arithmetic for the stock ``DQNLoss(double_dqn=True)`` and ``SACLoss`` (thesis
+Appendix A settings: l2 critic loss, fixed alpha, one-step TD targets on ``terminated``).
+
+Why this exists: LRGP's 10 updates per training episode (5 per level, batch 256, 4 x 128 MLPs) are
+most of its wall-clock time, and on a CPU most of a stock update is per-op overhead, not
+arithmetic: ``SACLoss`` runs 8 MLP passes (actor on s and s'; two critics on (s, a), (s', a') and
+(s, a~)) through TensorDict modules, vmap and distribution objects. The functions here compute the
+same losses from the *same parameter tensors* the stock loss module owns (so the optimiser, the
+soft target update, ``state_dict`` and checkpoints are unchanged), with fewer, larger ops:
+
+- the two critics are one ensemble: ``SACLoss`` already stores their parameters stacked
+  ``[2, out, in]``, so each layer of both critics is one ``baddbmm``;
+- the actor runs once on ``[s; s']`` (batch 2B);
+- DDQN's online and target passes on s' need no graph and share one call each.
+
+``tests/test_modules.py`` checks that the losses and every parameter's gradient equal the stock
+modules' on the same batch and the same random numbers (the critics' target actions are drawn
+first, then the actor's, as ``SACLoss.forward`` does). What the stock losses do beyond the
+arithmetic is not repeated: they also write a ``td_error`` priority into the sampled batch, which
+only prioritised replay reads (not used by LRGP). ``benchmarks/update_speed.py`` measures the gain.
+
+Supported: a :class:`~lrgp_torchrl.modules.networks.GoalConditionedMLP` with ReLU activations
+behind each network, as :func:`~lrgp_torchrl.modules.agents.make_agent` builds them;
+:func:`fused_update` returns ``None`` for anything else (the agent then runs the stock loss).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+from torchrl.modules.distributions.utils import safetanh_noeps
+from torchrl.objectives import DQNLoss, SACLoss
+
+from .networks import GoalConditionedMLP
+
+__all__ = ["fused_update", "FusedDDQN", "FusedSAC"]
+
+
+def _mlp_of(module: nn.Module) -> GoalConditionedMLP | None:
+    found = [m for m in module.modules() if isinstance(m, GoalConditionedMLP)]
+    return found[0] if len(found) == 1 else None
+
+
+def _plain_relu_mlp(mlp: GoalConditionedMLP) -> bool:
+    layers = list(mlp.net)
+    linear = [m for m in layers if isinstance(m, nn.Linear)]
+    relus = [m for m in layers if isinstance(m, nn.ReLU)]
+    return len(relus) == len(linear) - 1 and all(isinstance(layers[2 * i + 1], nn.ReLU) for i in range(len(relus)))
+
+
+def _layers(params: TensorDictBase, mlp_prefix: tuple) -> tuple[list, torch.Tensor, torch.Tensor]:
+    """The ``(weight, bias)`` tensors of an MLP's linear layers, in order, and its input scale and
+    offset, read from a loss module's parameter TensorDict (the tensors themselves, not copies)."""
+    net = params.get((*mlp_prefix, "net"))
+    idx = sorted(int(k) for k in net.keys() if isinstance(net.get(k), TensorDictBase) and "weight" in net.get(k).keys())
+    layers = [(net.get((str(i), "weight")), net.get((str(i), "bias"))) for i in idx]
+    return layers, params.get((*mlp_prefix, "scale")), params.get((*mlp_prefix, "offset"))
+
+
+def _prefix(params: TensorDictBase) -> tuple:
+    for key in params.keys(True, True):
+        key = key if isinstance(key, tuple) else (key,)
+        if key[-1] == "offset":
+            return key[:-1]
+    raise KeyError("no GoalConditionedMLP input scaling ('offset') among the loss module's parameters")
+
+
+def _mlp(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.Tensor:
+    """``GoalConditionedMLP.forward`` on a concatenated input, plain tensors (one addmm per layer)."""
+    x = torch.addcmul(offset, x, scale)
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        if detach:
+            w, b = w.detach(), b.detach()
+        x = torch.addmm(b, x, w.t())
+        if i < last:
+            x = x.relu()
+    return x
+
+
+def _ensemble(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.Tensor:
+    """An ensemble of MLPs with stacked parameters (``[E, out, in]``), ``x`` of shape ``[E, B, in]``
+    or ``[B, in]`` (shared by all members): one ``baddbmm`` per layer for all members."""
+    if x.dim() == 2:
+        x = x.expand(scale.shape[0], *x.shape)
+    x = torch.addcmul(offset.unsqueeze(1), x, scale.unsqueeze(1))
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        if detach:
+            w, b = w.detach(), b.detach()
+        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2))
+        if i < last:
+            x = x.relu()
+    return x
+
+
+def _batch_tensors(batch: TensorDictBase):
+    nxt = batch.get("next")
+    obs = torch.cat([batch.get("observation"), batch.get("desired_goal")], -1)
+    nobs = torch.cat([nxt.get("observation"), nxt.get("desired_goal")], -1)
+    reward = nxt.get("reward")
+    terminated = nxt.get("terminated")
+    if reward.dim() == 1:
+        reward = reward.unsqueeze(-1)
+    if terminated.dim() == 1:
+        terminated = terminated.unsqueeze(-1)
+    return obs, nobs, batch.get("action"), reward, terminated
+
+
+class FusedDDQN:
+    """Double DQN's loss (``DQNLoss(double_dqn=True, loss_function="l2")``): ``(Q(s)[a] - y)^2``
+    averaged, ``y = r + gamma (1 - terminated) Q_target(s')[argmax_a Q(s')]`` (thesis Table A.1)."""
+
+    def __init__(self, loss: DQNLoss):
+        self.loss = loss
+        self.refresh()
+
+    def refresh(self):
+        """Re-read the parameter tensors (after the module was moved or its tensors replaced)."""
+        p, t = self.loss.value_network_params, self.loss.target_value_network_params
+        self.online = _layers(p, _prefix(p))
+        self.target = _layers(t, _prefix(t))
+        self.gamma = self.loss.value_estimator.gamma
+        self.one_hot = self.loss.action_space != "categorical"
+        self.n_actions = self.online[0][-1][0].shape[0]
+
+    def act(self, x: torch.Tensor, explore: bool, eps: torch.Tensor | None) -> torch.Tensor:
+        """``QValueActor`` (+ ``EGreedyModule`` if ``explore``) on a concatenated input ``[n, F]``:
+        the greedy action, or with probability ``eps`` a uniform one (same random draws, in the
+        same order, as the stock modules)."""
+        action = _mlp(x, *self.online).argmax(-1)
+        if explore and eps is not None:
+            explore_mask = torch.rand(action.shape, device=eps.device) < eps
+            uniform = torch.randint(0, self.n_actions, action.shape, device=action.device)
+            action = torch.where(explore_mask, uniform, action)
+        return action
+
+    def __call__(self, batch: TensorDictBase, with_actor: bool = True):
+        obs, nobs, action, reward, terminated = _batch_tensors(batch)
+        with torch.no_grad():
+            next_action = _mlp(nobs, *self.online, detach=True).argmax(-1, keepdim=True)
+            next_value = _mlp(nobs, *self.target).gather(-1, next_action)
+            target = torch.where(terminated, 0.0, next_value).mul_(self.gamma).add_(reward)
+        q = _mlp(obs, *self.online)
+        if self.one_hot:
+            pred = (q * action).sum(-1, keepdim=True)
+        else:
+            pred = q.gather(-1, action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long())
+        loss = (pred - target).pow(2).mean()
+        loss.backward()
+        return TensorDict(loss=loss.detach()), loss.detach()
+
+
+class FusedSAC:
+    """SAC's losses (``SACLoss`` v2 with a fixed alpha and an l2 critic loss, thesis Table A.2):
+
+    - critics: ``sum_i (Q_i(s, a) - y)^2`` averaged, ``y = r + gamma (1 - terminated)
+      (min_i Q_target_i(s', a') - alpha log pi(a'|s'))``, ``a' ~ pi(.|s')``;
+    - actor: ``alpha log pi(a~|s) - min_i Q_i(s, a~)`` averaged, ``a~ ~ pi(.|s)`` reparameterised,
+      the critics' parameters detached;
+
+    with the stock actor's distribution: ``NormalParamExtractor``'s biased softplus scale and a
+    ``TanhNormal`` (safe tanh) mapped onto the action box.
+    """
+
+    def __init__(self, loss: SACLoss):
+        self.loss = loss
+        extractor = [m for m in loss.actor_network.modules() if type(m).__name__ == "NormalParamExtractor"]
+        mapping = extractor[0].scale_mapping
+        self.scale_bias = float(mapping.bias)
+        self.scale_min = float(mapping.min_val)
+        dist_kwargs = loss.actor_network.module[-1].distribution_kwargs
+        low, high = dist_kwargs["low"], dist_kwargs["high"]
+        self.loc = (high + low) / 2
+        self.half = (high - low) / 2
+        self.log_half_sum = float(torch.log(self.half).sum())
+        self._terms = self.terms
+        self.refresh()
+
+    def refresh(self):
+        """Re-read the parameter tensors (after the module was moved or its tensors replaced)."""
+        loss = self.loss
+        a, q, t = loss.actor_network_params, loss.qvalue_network_params, loss.target_qvalue_network_params
+        self.actor = _layers(a, _prefix(a))
+        self.critic = _layers(q, _prefix(q))
+        self.target = _layers(t, _prefix(t))
+        self.gamma = loss.value_estimator.gamma
+        device = self.actor[0][0][0].device
+        self.loc, self.half = self.loc.to(device), self.half.to(device)
+
+    def _sample(self, out: torch.Tensor, noise: torch.Tensor):
+        """Reparameterised action and its log-probability from the actor's raw output."""
+        mean, raw_scale = out.chunk(2, -1)
+        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+        u = torch.addcmul(mean, std, noise)
+        t = safetanh_noeps(u)
+        action = torch.addcmul(self.loc, t, self.half)
+        # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
+        log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
+        log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
+        return action, log_prob
+
+    def act(self, x: torch.Tensor, explore: bool, eps=None) -> torch.Tensor:
+        """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
+        sample if ``explore`` (the same draw as its ``rsample``), else its deterministic sample
+        (the mean pushed through tanh and the box)."""
+        out = _mlp(x, *self.actor)
+        mean, raw_scale = out.chunk(2, -1)
+        if explore:
+            std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+            mean = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype))
+        return torch.addcmul(self.loc, safetanh_noeps(mean), self.half)
+
+    def terms(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha):
+        """The critic and actor losses and the entropy estimate, from plain tensors and the
+        standard-normal draws of the next-state and current-state actions."""
+        n = obs.shape[0]
+        out = _mlp(torch.cat([obs, nobs]), *self.actor)
+        with torch.no_grad():
+            next_action, next_log_prob = self._sample(out[n:].detach(), next_noise)
+            next_q = _ensemble(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
+            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
+            target = torch.where(terminated, 0.0, next_value).mul_(self.gamma).add_(reward)
+        pred = _ensemble(torch.cat([obs, action], -1), *self.critic)
+        loss_qvalue = (pred - target).pow(2).sum(0).mean()
+        new_action, log_prob = self._sample(out[:n], noise)
+        q_new = _ensemble(torch.cat([obs, new_action], -1), *self.critic, detach=True).amin(0).squeeze(-1)
+        loss_actor = (alpha * log_prob - q_new).mean()
+        return loss_qvalue, loss_actor, -log_prob.detach().mean()
+
+    def __call__(self, batch: TensorDictBase, with_actor: bool = True):
+        obs, nobs, action, reward, terminated = _batch_tensors(batch)
+        shape = (obs.shape[0], self.loc.shape[-1])
+        # the stock loss draws the next-state actions first, then the actor's
+        next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
+        noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
+        loss_qvalue, loss_actor, entropy = self._terms(obs, nobs, action, reward, terminated, next_noise, noise,
+                                                       self.loss._alpha)
+        total = loss_qvalue + loss_actor if with_actor else loss_qvalue
+        total.backward()
+        losses = TensorDict(loss_actor=loss_actor.detach(), loss_qvalue=loss_qvalue.detach(), entropy=entropy)
+        return losses, total.detach()
+
+
+def fused_update(loss) -> FusedDDQN | FusedSAC | None:
+    """The fused update for a stock loss module if it is one :func:`make_agent` builds with the
+    thesis's settings (``DQNLoss`` double DQN or ``SACLoss`` v2 fixed alpha, l2, TD(0), plain
+    ReLU ``GoalConditionedMLP`` networks), else ``None``."""
+    from torchrl.objectives.value import TD0Estimator
+
+    if not isinstance(getattr(loss, "_value_estimator", None), TD0Estimator) or loss.loss_function != "l2":
+        return None
+    if isinstance(loss, DQNLoss) and loss.double_dqn and loss.action_space in ("categorical", "one_hot", "one-hot"):
+        mlp = _mlp_of(loss.value_network)
+        return FusedDDQN(loss) if mlp is not None and _plain_relu_mlp(mlp) else None
+    if isinstance(loss, SACLoss) and loss._version == 2 and loss.fixed_alpha and not loss.skip_done_states:
+        mlps = [_mlp_of(loss.actor_network), _mlp_of(loss.qvalue_network)]
+        if any(m is None or not _plain_relu_mlp(m) for m in mlps):
+            return None
+        return FusedSAC(loss)
+    return None

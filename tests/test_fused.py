@@ -1,0 +1,126 @@
+"""The fused update arithmetic (lrgp_torchrl.modules.fused) equals the stock TorchRL losses."""
+import os
+
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Categorical, OneHot
+
+from lrgp_torchrl.modules import make_agent
+from lrgp_torchrl.modules.fused import FusedDDQN, FusedSAC, fused_update
+
+N = 7
+OBS = Bounded(torch.zeros(3), torch.tensor([N - 1.0, N - 1.0, 3.0]), (3,))
+GOAL = Bounded(torch.zeros(2), torch.full((2,), N - 1.0), (2,))
+GRID_GOALS = Bounded(torch.zeros(2), torch.full((2,), float(N)), (2,))
+TORQUE = Bounded(-2 * torch.ones(1), 2 * torch.ones(1), (1,))
+SMALL = (32, 32, 32)
+
+
+def batch_for(action_spec, n=64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    terminated = torch.rand(n, 1, generator=g) < 0.3
+    return TensorDict({
+        "observation": torch.rand(n, 3, generator=g) * (N - 1), "desired_goal": torch.rand(n, 2, generator=g) * (N - 1),
+        "action": action_spec.rand((n,)),
+        "next": {"observation": torch.rand(n, 3, generator=g) * (N - 1), "desired_goal": torch.rand(n, 2, generator=g),
+                 "reward": -torch.randint(0, 3, (n, 1), generator=g).float(), "done": terminated.clone(),
+                 "terminated": terminated},
+    }, [n])
+
+
+CASES = [("ddqn", Categorical(3)), ("ddqn", OneHot(3)), ("sac", GRID_GOALS), ("sac", TORQUE)]
+
+
+@pytest.mark.parametrize("gamma", [1.0, 0.9])
+@pytest.mark.parametrize("algo,action_spec", CASES, ids=["ddqn-categorical", "ddqn-onehot", "sac-goals", "sac-torque"])
+def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, gamma):
+    torch.manual_seed(0)
+    agent = make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=gamma)
+    fused = fused_update(agent.loss_module)
+    assert isinstance(fused, FusedDDQN if algo == "ddqn" else FusedSAC) and agent.fused
+    # nudge the targets away from the online networks so that target and online passes differ
+    with torch.no_grad():
+        for t in agent._foreach[0]:
+            t.add_(0.05 * torch.randn_like(t))
+    batch = batch_for(action_spec)
+    params = [p for p in agent.loss_module.parameters() if p.requires_grad]
+    torch.manual_seed(1)
+    stock = agent.loss_module(batch.clone())
+    stock_total = sum(v for k, v in stock.items() if k.startswith("loss"))
+    stock_grads = torch.autograd.grad(stock_total, params, allow_unused=True)
+    for p in params:
+        p.grad = None
+    torch.manual_seed(1)
+    losses, total = fused(batch.clone())
+    for key in losses.keys():
+        if key in stock.keys():
+            torch.testing.assert_close(losses[key], stock[key].detach(), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(total, stock_total.detach(), rtol=1e-5, atol=1e-5)
+    for p, g in zip(params, stock_grads):
+        expected = torch.zeros_like(p) if g is None else g
+        got = torch.zeros_like(p) if p.grad is None else p.grad
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("algo,action_spec", [CASES[0], CASES[2]], ids=["ddqn", "sac"])
+def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec):
+    agents = []
+    for fused in (True, False):
+        torch.manual_seed(0)
+        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, fused=fused))
+    assert agents[0].fused and not agents[1].fused
+    for step in range(5):
+        for agent in agents:
+            torch.manual_seed(step)
+            agent.update(batch_for(action_spec, seed=step))
+    for (k, a), (_, b) in zip(agents[0].state_dict().items(), agents[1].state_dict().items()):
+        if isinstance(a, torch.Tensor):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=f"{algo}: {k} differs")
+
+
+def test_fused_follows_a_loaded_state_dict():
+    torch.manual_seed(0)
+    a = make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL)
+    torch.manual_seed(1)
+    b = make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL)
+    b.load_state_dict(a.state_dict())
+    batch = batch_for(GRID_GOALS)
+    out = []
+    for agent in (a, b):
+        torch.manual_seed(3)
+        out.append(agent.update(batch.clone())["loss_qvalue"])
+    torch.testing.assert_close(out[0], out[1])
+
+
+def test_settings_outside_the_fused_arithmetic_fall_back_to_the_stock_loss():
+    for algo in ("td3", "ddpg"):
+        assert not make_agent(algo, OBS, GOAL, GRID_GOALS, hidden=SMALL).fused
+    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, loss_function="smooth_l1").fused
+    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, fixed_alpha=False).fused
+    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, skip_done_states=True).fused
+    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, lean=False).fused
+    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True).fused
+
+
+@pytest.mark.parametrize("explore", [True, False])
+@pytest.mark.parametrize("batch", [(), (1,), (9,)])
+@pytest.mark.parametrize("algo,action_spec", [CASES[0], CASES[2], CASES[3]], ids=["ddqn", "sac-goals", "sac-torque"])
+def test_fast_acting_draws_the_stock_policies_actions(algo, action_spec, batch, explore):
+    torch.manual_seed(0)
+    agent = make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL)
+    agent.set_epsilon(0.5)
+    assert agent._fast_act
+    g = torch.Generator().manual_seed(2)
+    obs, goal = torch.rand(*batch, 3, generator=g) * (N - 1), torch.rand(*batch, 2, generator=g) * (N - 1)
+    actions = []
+    for fast in (True, False):
+        agent._fast_act = fast
+        torch.manual_seed(7)
+        actions.append(agent.act(TensorDict(observation=obs, desired_goal=goal, batch_size=batch), explore)["action"])
+    assert actions[0].shape == actions[1].shape == (*batch, *action_spec.shape)
+    assert actions[0].dtype == actions[1].dtype
+    torch.testing.assert_close(actions[0], actions[1])
+    assert action_spec.is_in(actions[0].reshape(-1, *action_spec.shape)[0])
