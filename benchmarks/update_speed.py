@@ -3,9 +3,11 @@
 Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_agent``:
 
 - ``stock``: the plain stock pipeline (``AdamW`` default, ``SoftUpdate.step``);
-- ``lean``: the default (fused AdamW, one foreach soft update);
-- ``lean+novmap`` (SAC only): ``deactivate_vmap=True`` on the stock SACLoss;
-- ``compile``: ``lean`` plus ``torch.compile`` of the loss forward and backward;
+- ``lean``: the stock loss module with a fused AdamW and one foreach soft update (``fused=False``);
+- ``lean+novmap`` (SAC only): ``lean`` with ``deactivate_vmap=True`` on the stock SACLoss;
+- ``fused``: the default: ``lean`` plus the fused loss arithmetic of
+  ``lrgp_torchrl.modules.fused`` (same losses and gradients, fewer and larger ops);
+- ``compile``: ``lean`` plus ``torch.compile`` of the stock loss forward and backward;
 - ``compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch (no TensorDict, no loss module), a floor.
 
@@ -131,8 +133,9 @@ def raw_update(algorithm: str, batch: TensorDict):
 
 SETTINGS = {
     "stock": dict(lean=False),
-    "lean": dict(),
-    "lean+novmap": dict(deactivate_vmap=True),
+    "lean": dict(fused=False),
+    "lean+novmap": dict(deactivate_vmap=True, fused=False),
+    "fused": dict(),
     "compile": dict(compile=True),
     "compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}),
 }

@@ -115,11 +115,16 @@ def test_fast_acting_draws_the_stock_policies_actions(algo, action_spec, batch, 
     assert agent._fast_act
     g = torch.Generator().manual_seed(2)
     obs, goal = torch.rand(*batch, 3, generator=g) * (N - 1), torch.rand(*batch, 2, generator=g) * (N - 1)
-    actions = []
+    actions, tds = [], []
     for fast in (True, False):
         agent._fast_act = fast
         torch.manual_seed(7)
-        actions.append(agent.act(TensorDict(observation=obs, desired_goal=goal, batch_size=batch), explore)["action"])
+        tds.append(agent.act(TensorDict(observation=obs, desired_goal=goal, batch_size=batch), explore))
+        actions.append(tds[-1]["action"])
+    # the same entries as the stock modules write (action values / distribution parameters)
+    assert set(tds[0].keys()) == set(tds[1].keys())
+    for key in tds[1].keys():
+        torch.testing.assert_close(tds[0][key], tds[1][key])
     assert actions[0].shape == actions[1].shape == (*batch, *action_spec.shape)
     assert actions[0].dtype == actions[1].dtype
     torch.testing.assert_close(actions[0], actions[1])

@@ -161,9 +161,11 @@ class Agent(nn.Module):
                              f"observation {tuple(obs.shape)} and desired_goal {tuple(goal.shape)}")
         if self._fast_act:
             x = torch.cat([obs, goal], -1)
-            action = self._fused.act(x.reshape(-1, x.shape[-1]), explore,
-                                     None if self.egreedy is None else self.egreedy.eps)
-            return td.set("action", action.reshape((*td.batch_size, *self.action_spec.shape)))
+            out = self._fused.act(x.reshape(-1, x.shape[-1]), explore, None if self.egreedy is None else self.egreedy.eps)
+            lead = tuple(td.batch_size)
+            for key, value in out.items():
+                td.set(key, value.reshape(lead + value.shape[1:]))
+            return td
         with set_exploration_type(ExplorationType.RANDOM if explore else ExplorationType.DETERMINISTIC):
             return (self.policy if explore else self.greedy)(td)
 

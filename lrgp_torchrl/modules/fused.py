@@ -29,7 +29,10 @@ import math
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import NormalParamExtractor
+from tensordict.nn.utils import biased_softplus
 from torch import nn
+from torchrl.modules import TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import DQNLoss, SACLoss
 
@@ -126,21 +129,23 @@ class FusedDDQN:
         self.one_hot = self.loss.action_space != "categorical"
         self.n_actions = self.online[0][-1][0].shape[0]
 
-    def act(self, x: torch.Tensor, explore: bool, eps: torch.Tensor | None) -> torch.Tensor:
+    def act(self, x: torch.Tensor, explore: bool, eps: torch.Tensor | None) -> dict:
         """``QValueActor`` (+ ``EGreedyModule`` if ``explore``) on a concatenated input ``[n, F]``:
         the greedy action, or with probability ``eps`` a uniform one (same random draws, in the
-        same order, as the stock modules)."""
-        action = _mlp(x, *self.online).argmax(-1)
+        same order, as the stock modules), with the entries ``QValueActor`` writes besides."""
+        q = _mlp(x, *self.online)
+        greedy = q.argmax(-1)
+        action = greedy
         if explore and eps is not None:
-            explore_mask = torch.rand(action.shape, device=eps.device) < eps
-            uniform = torch.randint(0, self.n_actions, action.shape, device=action.device)
-            action = torch.where(explore_mask, uniform, action)
-        return action
+            explore_mask = torch.rand(greedy.shape, device=eps.device) < eps
+            uniform = torch.randint(0, self.n_actions, greedy.shape, device=greedy.device)
+            action = torch.where(explore_mask, uniform, greedy)
+        return {"action": action, "action_value": q, "chosen_action_value": q.gather(-1, greedy.unsqueeze(-1))}
 
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
-            next_action = _mlp(nobs, *self.online, detach=True).argmax(-1, keepdim=True)
+            next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
             next_value = _mlp(nobs, *self.target).gather(-1, next_action)
             target = torch.where(terminated, 0.0, next_value).mul_(self.gamma).add_(reward)
         q = _mlp(obs, *self.online)
@@ -167,7 +172,7 @@ class FusedSAC:
 
     def __init__(self, loss: SACLoss):
         self.loss = loss
-        extractor = [m for m in loss.actor_network.modules() if type(m).__name__ == "NormalParamExtractor"]
+        extractor = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
         mapping = extractor[0].scale_mapping
         self.scale_bias = float(mapping.bias)
         self.scale_min = float(mapping.min_val)
@@ -202,16 +207,14 @@ class FusedSAC:
         log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
         return action, log_prob
 
-    def act(self, x: torch.Tensor, explore: bool, eps=None) -> torch.Tensor:
+    def act(self, x: torch.Tensor, explore: bool, eps=None) -> dict:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
         sample if ``explore`` (the same draw as its ``rsample``), else its deterministic sample
-        (the mean pushed through tanh and the box)."""
-        out = _mlp(x, *self.actor)
-        mean, raw_scale = out.chunk(2, -1)
-        if explore:
-            std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
-            mean = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype))
-        return torch.addcmul(self.loc, safetanh_noeps(mean), self.half)
+        (the mean pushed through tanh and the box), with the ``loc`` and ``scale`` it writes."""
+        mean, raw_scale = _mlp(x, *self.actor).chunk(2, -1)
+        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+        u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
+        return {"action": torch.addcmul(self.loc, safetanh_noeps(u), self.half), "loc": mean, "scale": std}
 
     def terms(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha):
         """The critic and actor losses and the entropy estimate, from plain tensors and the
@@ -237,7 +240,7 @@ class FusedSAC:
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         loss_qvalue, loss_actor, entropy = self._terms(obs, nobs, action, reward, terminated, next_noise, noise,
-                                                       self.loss._alpha)
+                                                       self.loss.log_alpha.detach().exp())
         total = loss_qvalue + loss_actor if with_actor else loss_qvalue
         total.backward()
         losses = TensorDict(loss_actor=loss_actor.detach(), loss_qvalue=loss_qvalue.detach(), entropy=entropy)
@@ -258,6 +261,12 @@ def fused_update(loss) -> FusedDDQN | FusedSAC | None:
     if isinstance(loss, SACLoss) and loss._version == 2 and loss.fixed_alpha and not loss.skip_done_states:
         mlps = [_mlp_of(loss.actor_network), _mlp_of(loss.qvalue_network)]
         if any(m is None or not _plain_relu_mlp(m) for m in mlps):
+            return None
+        head = loss.actor_network.module[-1]
+        kwargs = getattr(head, "distribution_kwargs", {})
+        extractors = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
+        if (getattr(head, "distribution_class", None) is not TanhNormal or set(kwargs) != {"low", "high"}
+                or len(extractors) != 1 or not isinstance(extractors[0].scale_mapping, biased_softplus)):
             return None
         return FusedSAC(loss)
     return None
