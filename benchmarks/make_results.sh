@@ -9,6 +9,13 @@ agg() { python scripts/aggregate.py "$@"; }
 agg "$R"/lrgp_fourrooms_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15.md --plot docs/img/fourrooms15.png \
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
     --title "LRGP, FourRooms 15x15 (SAC high, DDQN low, Hl=4, Hh=15), 3 seeds, B=16"
+# before / after the fused update arithmetic (stock runs: agent.*.fused=false, or no such key:
+# made before it existed), and HER with 4 relabels per transition
+agg "$R"/lrgp_fourrooms_stock_s{0,1,2} "$R"/lrgp_fourrooms_s{0,1,2} "$R"/lrgp_fourrooms_her4_s{0,1,2} \
+    --group-by agent.low.fused,her.n_relabel --out docs/results/fourrooms15_before_after.md \
+    --plot docs/img/fourrooms15_before_after.png \
+    --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
+    --title "FourRooms 15x15, 3 seeds: stock vs fused updates, HER 1 vs 4 relabels"
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
@@ -16,6 +23,9 @@ agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2
 agg "$R"/lrgp_pendulum_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --group-by algorithm \
     --out docs/results/pendulum.md --plot docs/img/pendulum.png \
     --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC vs SAC+HER, 2,000 episodes, seed 0, B=16"
+agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
+    --out docs/results/pendulum10k.md --plot docs/img/pendulum10k.png \
+    --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC+HER, 10,000 episodes (the thesis's budget), seed 0, B=16"
 # keep the measured runs' small files next to the docs
 for d in "$R"/*/; do
   n=$(basename "$d"); mkdir -p "docs/results/runs/$n"

@@ -10,6 +10,8 @@ mkdir -p "$OUT"
 jobs() {
   for s in 0 1 2; do
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+    echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.fused=false agent.high.fused=false"
+    echo "lrgp_fourrooms_her4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
   done
   for s in 0 1 2; do
     echo "lrgp_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
@@ -19,6 +21,8 @@ jobs() {
   echo "lrgp_pendulum_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "sac_pendulum_s0 algo=sac env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+  echo "lrgp_pendulum10k_s0 env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
 }
 run_one() {
   name=$1; shift

@@ -13,20 +13,19 @@ An :class:`Agent` bundles the exploration policy, the deterministic policy, a st
 (lr 3e-4 for all networks) and a ``SoftUpdate`` (tau 0.005 after every update). Build one with
 :func:`make_agent`.
 
-Lean updates: by default the optimiser is the fused AdamW kernel and the soft update is one
-``foreach`` lerp over all target parameters (the same arithmetic as ``SoftUpdate.step``); the
-finiteness check of the loss reads the value back on the host every ``check_every`` updates only
-(every update on CPU, where a read costs nothing) and still names the update that failed.
-``compile=True`` compiles the loss forward and backward with ``torch.compile`` (opt-in: it takes
-10-30 s to build). ``benchmarks/update_speed.py`` measures what each setting buys; on the shared
-2-core CPU machine (batch 256, 4 x 128 networks, 1 thread) a DDQN update took 3.6 ms stock, 3.0 ms
-lean and 2.2 ms compiled (plain PyTorch arithmetic: 2.0 ms); a SAC update 12.0 ms stock, 10.7 ms
-lean, and compiled 12.1 ms by default but 9.3 ms with ``compile={"options": {"cpp.simdlen": 1}}``
-(on that machine inductor's vectorised bool-mask stores, which it uses to save ReLU masks for the
-backward pass, run ~15x slower than eager; arithmetic: 6.4 ms). With 2 threads SAC compiled
-reaches 7.6 ms (6.0 ms with ``cpp.simdlen`` 1). All compiled agents share one code object: past
-dynamo's recompile limit (8 graphs per process; TD3 needs two per agent) the extra ones silently
-run eagerly.
+Lean updates: by default the optimiser is the fused AdamW kernel, the soft update is one
+``foreach`` lerp over all target parameters (the same arithmetic as ``SoftUpdate.step``), and DDQN
+and SAC compute their losses through :mod:`lrgp_torchrl.modules.fused`: the same losses and
+gradients as the stock ``DQNLoss``/``SACLoss`` (tested), from the same parameter tensors, with
+fewer and larger ops; their ``act`` goes through the same fused networks (same random draws as the
+stock policy modules). ``fused=False`` runs the stock loss modules and policies. The finiteness
+check of the loss reads the value back on the host every ``check_every`` updates only (every
+update on CPU, where a read costs nothing) and still names the update that failed.
+``compile=True`` compiles the stock loss forward and backward with ``torch.compile`` instead
+(opt-in: 10-30 s to build; on this project's CPU it is slower than the fused arithmetic for SAC).
+``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). All compiled
+agents share one code object: past dynamo's recompile limit (8 graphs per process; TD3 needs two
+per agent) the extra ones silently run eagerly.
 """
 from __future__ import annotations
 
@@ -297,6 +296,8 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
             20-40 s on 2 CPU cores; see ``benchmarks/update_speed.py`` for when it pays.
         lean: fused AdamW and a single foreach soft update (``False``: the plain stock
             ``AdamW`` and ``SoftUpdate.step``, for comparison).
+        fused: DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`
+            (needs ``lean``; ignored with ``compile``; other algorithms run their stock loss).
 
     Algorithm options (``algo_kwargs``):
         ddqn: ``epsilon`` (initial, default 0.65: the schedule's start), ``loss_function`` ("l2").
