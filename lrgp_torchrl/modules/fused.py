@@ -125,7 +125,6 @@ class FusedDDQN:
         p, t = self.loss.value_network_params, self.loss.target_value_network_params
         self.online = _layers(p, _prefix(p))
         self.target = _layers(t, _prefix(t))
-        self.gamma = self.loss.value_estimator.gamma
         self.one_hot = self.loss.action_space != "categorical"
         self.n_actions = self.online[0][-1][0].shape[0]
 
@@ -147,7 +146,7 @@ class FusedDDQN:
         with torch.no_grad():
             next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
             next_value = _mlp(nobs, *self.target).gather(-1, next_action)
-            target = torch.where(terminated, 0.0, next_value).mul_(self.gamma).add_(reward)
+            target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
         q = _mlp(obs, *self.online)
         if self.one_hot:
             pred = (q * action).sum(-1, keepdim=True)
@@ -191,7 +190,6 @@ class FusedSAC:
         self.actor = _layers(a, _prefix(a))
         self.critic = _layers(q, _prefix(q))
         self.target = _layers(t, _prefix(t))
-        self.gamma = loss.value_estimator.gamma
         device = self.actor[0][0][0].device
         self.loc, self.half = self.loc.to(device), self.half.to(device)
 
@@ -225,7 +223,7 @@ class FusedSAC:
             next_action, next_log_prob = self._sample(out[n:].detach(), next_noise)
             next_q = _ensemble(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
             next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
-            target = torch.where(terminated, 0.0, next_value).mul_(self.gamma).add_(reward)
+            target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
         pred = _ensemble(torch.cat([obs, action], -1), *self.critic)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
         new_action, log_prob = self._sample(out[:n], noise)
