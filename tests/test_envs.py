@@ -370,10 +370,15 @@ def test_gym_adapter_bad_input():
         GymGoalEnv(gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("TinyGoal-v0")] * 2))
 
 
-@pytest.mark.parametrize("name", ["minigrid_empty", "minigrid_fourrooms", "pendulum"])
+@pytest.mark.parametrize("name", ["minigrid_empty", "minigrid_fourrooms", "pendulum", "gym:TinyGoal-v0"])
 @pytest.mark.parametrize("batch", [(), (4,)])
 def test_step_next_equals_step(name, batch):
-    envs = [make_env(name, batch_size=batch, seed=3) for _ in range(2)]
+    def build():
+        if name.startswith("gym:"):
+            return make_gym_goal_env(name[4:], batch_size=batch, seed=3)
+        return make_env(name, batch_size=batch, seed=3)
+
+    envs = [build() for _ in range(2)]
     tds = [env.reset() for env in envs]
     torch.manual_seed(0)
     for _ in range(30):
