@@ -16,6 +16,8 @@ agg "$R"/lrgp_fourrooms_stock_s{0,1,2} "$R"/lrgp_fourrooms_s{0,1,2} "$R"/lrgp_fo
     --plot docs/img/fourrooms15_before_after.png \
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
     --title "FourRooms 15x15, 3 seeds: stock vs fused updates, HER 1 vs 4 relabels"
+agg "$R"/lrgp_fourrooms_her4_s{0,1,2} "$R"/lrgp_fourrooms_her4_authorhigh_s{0,1,2} --group-by lrgp.one_run_pairs,lrgp.penalty \
+    --out docs/results/fourrooms15_her4_authorhigh.md
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

@@ -12,6 +12,7 @@ jobs() {
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
     echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.fused=false agent.high.fused=false"
     echo "lrgp_fourrooms_her4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
+    echo "lrgp_fourrooms_her4_authorhigh_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.one_run_pairs=false lrgp.penalty=-15"
   done
   for s in 0 1 2; do
     echo "lrgp_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
