@@ -29,11 +29,11 @@ import math
 
 import torch
 from tensordict import TensorDict
-
-from ._checks import check_counts
 from torch import nn
 
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
+
+from ._checks import check_counts
 
 __all__ = [
     "run_reachable_pairs",

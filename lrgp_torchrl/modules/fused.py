@@ -11,9 +11,9 @@ soft target update, ``state_dict`` and checkpoints are unchanged), with fewer, l
 - the two critics are one ensemble: ``SACLoss`` already stores their parameters stacked
   ``[2, out, in]``, so each layer of both critics is one ``baddbmm``;
 - the actor runs once on ``[s; s']`` (batch 2B);
-- DDQN's online and target passes on s' need no graph and share one call each.
+- DDQN's online and target passes on s' run without a graph.
 
-``tests/test_modules.py`` checks that the losses and every parameter's gradient equal the stock
+``tests/test_fused.py`` checks that the losses and every parameter's gradient equal the stock
 modules' on the same batch and the same random numbers (the critics' target actions are drawn
 first, then the actor's, as ``SACLoss.forward`` does). What the stock losses do beyond the
 arithmetic is not repeated: they also write a ``td_error`` priority into the sampled batch, which
@@ -71,29 +71,21 @@ def _prefix(params: TensorDictBase) -> tuple:
 
 
 def _mlp(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.Tensor:
-    """``GoalConditionedMLP.forward`` on a concatenated input, plain tensors (one addmm per layer)."""
+    """``GoalConditionedMLP.forward`` on a concatenated input, plain tensors: one ``addmm`` per
+    layer, or for an ensemble with stacked parameters (``[E, out, in]``; ``x`` of shape
+    ``[E, B, in]``, or ``[B, in]`` shared by all members) one ``baddbmm`` per layer for all members.
+    ``detach`` cuts the graph to the parameters (gradients still reach ``x``)."""
+    ensemble = layers[0][0].dim() == 3
+    if ensemble:
+        if x.dim() == 2:
+            x = x.expand(scale.shape[0], *x.shape)
+        scale, offset = scale.unsqueeze(1), offset.unsqueeze(1)
     x = torch.addcmul(offset, x, scale)
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
         if detach:
             w, b = w.detach(), b.detach()
-        x = torch.addmm(b, x, w.t())
-        if i < last:
-            x = x.relu()
-    return x
-
-
-def _ensemble(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.Tensor:
-    """An ensemble of MLPs with stacked parameters (``[E, out, in]``), ``x`` of shape ``[E, B, in]``
-    or ``[B, in]`` (shared by all members): one ``baddbmm`` per layer for all members."""
-    if x.dim() == 2:
-        x = x.expand(scale.shape[0], *x.shape)
-    x = torch.addcmul(offset.unsqueeze(1), x, scale.unsqueeze(1))
-    last = len(layers) - 1
-    for i, (w, b) in enumerate(layers):
-        if detach:
-            w, b = w.detach(), b.detach()
-        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2))
+        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else torch.addmm(b, x, w.t())
         if i < last:
             x = x.relu()
     return x
@@ -180,7 +172,6 @@ class FusedSAC:
         self.loc = (high + low) / 2
         self.half = (high - low) / 2
         self.log_half_sum = float(torch.log(self.half).sum())
-        self._terms = self.terms
         self.refresh()
 
     def refresh(self):
@@ -193,10 +184,14 @@ class FusedSAC:
         device = self.actor[0][0][0].device
         self.loc, self.half = self.loc.to(device), self.half.to(device)
 
+    def _loc_scale(self, out: torch.Tensor):
+        """``NormalParamExtractor`` on the actor's raw output: the mean and the biased-softplus scale."""
+        mean, raw_scale = out.chunk(2, -1)
+        return mean, nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+
     def _sample(self, out: torch.Tensor, noise: torch.Tensor):
         """Reparameterised action and its log-probability from the actor's raw output."""
-        mean, raw_scale = out.chunk(2, -1)
-        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+        mean, std = self._loc_scale(out)
         u = torch.addcmul(mean, std, noise)
         t = safetanh_noeps(u)
         action = torch.addcmul(self.loc, t, self.half)
@@ -209,8 +204,7 @@ class FusedSAC:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
         sample if ``explore`` (the same draw as its ``rsample``), else its deterministic sample
         (the mean pushed through tanh and the box), with the ``loc`` and ``scale`` it writes."""
-        mean, raw_scale = _mlp(x, *self.actor).chunk(2, -1)
-        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+        mean, std = self._loc_scale(_mlp(x, *self.actor))
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
         return {"action": torch.addcmul(self.loc, safetanh_noeps(u), self.half), "loc": mean, "scale": std}
 
@@ -221,13 +215,13 @@ class FusedSAC:
         out = _mlp(torch.cat([obs, nobs]), *self.actor)
         with torch.no_grad():
             next_action, next_log_prob = self._sample(out[n:].detach(), next_noise)
-            next_q = _ensemble(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
+            next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
             next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
             target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
-        pred = _ensemble(torch.cat([obs, action], -1), *self.critic)
+        pred = _mlp(torch.cat([obs, action], -1), *self.critic)
         loss_qvalue = (pred - target).pow(2).sum(0).mean()
         new_action, log_prob = self._sample(out[:n], noise)
-        q_new = _ensemble(torch.cat([obs, new_action], -1), *self.critic, detach=True).amin(0).squeeze(-1)
+        q_new = _mlp(torch.cat([obs, new_action], -1), *self.critic, detach=True).amin(0).squeeze(-1)
         loss_actor = (alpha * log_prob - q_new).mean()
         return loss_qvalue, loss_actor, -log_prob.detach().mean()
 
@@ -237,8 +231,8 @@ class FusedSAC:
         # the stock loss draws the next-state actions first, then the actor's
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
-        loss_qvalue, loss_actor, entropy = self._terms(obs, nobs, action, reward, terminated, next_noise, noise,
-                                                       self.loss.log_alpha.detach().exp())
+        loss_qvalue, loss_actor, entropy = self.terms(obs, nobs, action, reward, terminated, next_noise, noise,
+                                                      self.loss.log_alpha.detach().exp())
         total = loss_qvalue + loss_actor if with_actor else loss_qvalue
         total.backward()
         losses = TensorDict(loss_actor=loss_actor.detach(), loss_qvalue=loss_qvalue.detach(), entropy=entropy)
