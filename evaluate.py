@@ -62,7 +62,8 @@ def _check_video_writer():
     return imageio
 
 
-def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, device: str | None = None):
+def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, device: str | None = None,
+                 test_retry: str | None = None):
     """The learner of a run, rebuilt from its ``config.yaml`` with an evaluation env of
     ``episodes`` parallel episodes (default: the run's ``eval.episodes``) seeded with ``seed``
     (default: ``cfg.seed + cfg.eval.seed_offset``, the run's own evaluation seed), with the
@@ -98,6 +99,10 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
     cfg.resume = None
     if device is not None:
         cfg.device = device
+    if test_retry is not None:
+        if cfg.algorithm != "lrgp":
+            raise EvaluationError(f"--test-retry applies to LRGP runs only, this run is {cfg.algorithm!r}")
+        cfg.lrgp.test_retry = test_retry
     try:
         validate(cfg)
     except ConfigError as err:
@@ -178,9 +183,9 @@ def run_test_episodes(learner, record: bool = False) -> tuple[dict, list]:
 
 
 def evaluate_run(run_dir, episodes: int | None = None, seed: int | None = None, record: bool = False,
-                 device: str | None = None) -> tuple[dict, list, dict]:
+                 device: str | None = None, test_retry: str | None = None) -> tuple[dict, list, dict]:
     """:func:`load_learner` then :func:`run_test_episodes`: ``(metrics, frames, info)``."""
-    learner, cfg, info = load_learner(run_dir, episodes, seed, device)
+    learner, cfg, info = load_learner(run_dir, episodes, seed, device, test_retry)
     metrics, frames = run_test_episodes(learner, record=record)
     info = {**info, "algorithm": str(cfg.algorithm), "env": str(cfg.env.name)}
     return metrics, frames, info
@@ -210,6 +215,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the test env (default: the run's evaluation seed, seed + eval.seed_offset)")
     p.add_argument("--device", default=None, help="device (default: the run's)")
+    p.add_argument("--test-retry", choices=("not_allowed", "penalised"), default=None,
+                   help="LRGP: which penalised proposals are retried with noise (default: the run's lrgp.test_retry)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the metrics as JSON")
     p.add_argument("--gif", metavar="PATH", default=None, help="record test episode 0 as an animated GIF")
     p.add_argument("--mp4", metavar="PATH", default=None, help="record test episode 0 as MP4 (imageio + ffmpeg)")
@@ -228,7 +235,7 @@ def main(argv=None) -> int:
         imageio = _check_video_writer() if args.mp4 else None
         record = bool(args.gif or args.mp4)
         metrics, frames, info = evaluate_run(args.run_dir, args.episodes, args.seed, record=record,
-                                             device=args.device)
+                                             device=args.device, test_retry=args.test_retry)
     except EvaluationError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

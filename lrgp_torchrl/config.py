@@ -88,6 +88,9 @@ class LRGPConfig:
     penalty: Optional[float] = None
     #: MLP reachability: classifier updates per episode
     reachability_updates: int = 5
+    #: test episodes: "not_allowed" (thesis, author: only a never-visited proposal makes the next one
+    #: noisy) or "penalised" (any penalised proposal does, so a deterministic policy cannot repeat it)
+    test_retry: str = "not_allowed"
 
 
 @dataclass
@@ -251,6 +254,7 @@ def validate(cfg) -> None:
         _choice("lrgp.run_limit", lr.run_limit, ("actions", "forward"))
         _choice("lrgp.estimator", lr.estimator, ("monte_carlo", "bellman"))
         _choice("lrgp.reachability", lr.reachability, ("table", "mlp"))
+        _choice("lrgp.test_retry", lr.test_retry, ("not_allowed", "penalised"))
         _positive("lrgp.reachability_capacity", lr.reachability_capacity)
 
 

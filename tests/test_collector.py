@@ -176,6 +176,34 @@ def test_collector_rejects_bad_arguments():
         HierarchicalCollector(env, None, None, None, low_horizon=0, high_horizon=5)
     with pytest.raises(ValueError, match="run_limit"):
         HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, run_limit="steps")
+    with pytest.raises(ValueError, match="test_retry"):
+        HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, test_retry="always")
+
+
+@pytest.mark.parametrize("test_retry", ["not_allowed", "penalised"])
+def test_evaluation_retries_penalised_proposals_with_noise(test_retry):
+    """A deterministic high policy that proposes the top goal itself (penalised, never pushed)
+    repeats it until Hh runs out unless the retry adds noise: with ``test_retry="penalised"`` the
+    next proposal is moved by integer noise in {-1, 0, 1} per dimension and gets pushed."""
+    env = make_env("minigrid_empty", batch_size=(16,), size=5, seed=6)
+    tops = []
+
+    def same_as_top(obs, g):
+        tops.append(g.clone())
+        return g.clone()
+
+    c = HierarchicalCollector(env, ScriptedHigh(same_as_top), OracleLow(env), ConstReach(False), None,
+                              low_horizon=4, high_horizon=6, train=False, seed=0, test_retry=test_retry)
+    stats = c.rollout_episodes()
+    assert stats["max_proposals"].all() and (stats["proposals"] == 7).all()
+    tops = torch.stack(tops)  # [calls, B, 2]: the top goal each proposal was asked for
+    moved = (tops != tops[0]).any(-1)  # tops[0]: the episode goals
+    if test_retry == "not_allowed":
+        assert not moved.any()  # the same proposal every time: nothing is ever pushed
+    else:
+        assert moved[-1].float().mean() > 0.5  # noisy retries got pushed and became the top
+        step = (tops[1:] - tops[:-1]).abs()
+        assert step.max() <= 1  # each new top is the previous one moved by the noise
 
 
 def test_never_visited_proposals_are_penalised():

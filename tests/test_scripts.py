@@ -120,6 +120,15 @@ def test_evaluate_is_deterministic_and_recording_changes_nothing(runs):
     assert all(f.dtype == np.uint8 and f.shape == frames2[0].shape for f in frames2)
 
 
+def test_evaluate_test_retry_override(runs, capsys):
+    learner, cfg, _ = evaluate.load_learner(runs["lrgp0"], episodes=2, test_retry="penalised")
+    assert cfg.lrgp.test_retry == "penalised" and learner.eval_collector.test_retry == "penalised"
+    learner, cfg, _ = evaluate.load_learner(runs["lrgp0"], episodes=2)
+    assert learner.eval_collector.test_retry == cfg.lrgp.test_retry == "not_allowed"  # the run's own
+    assert evaluate.main([str(runs["flat"]), "--test-retry", "penalised"]) == 2
+    assert "LRGP runs only" in capsys.readouterr().err
+
+
 def test_evaluate_flat_run(runs):
     metrics, frames, info = evaluate.evaluate_run(runs["flat"], episodes=4, record=True)
     assert info["algorithm"] == "ddqn_her"

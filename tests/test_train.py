@@ -229,6 +229,7 @@ def test_resume_flat_baseline_mid_episode(tmp_path):
 BAD = {
     "negative_horizon": (["lrgp.low_horizon=-1"], "lrgp.low_horizon"),
     "unknown_estimator": (["lrgp.estimator=foo"], "lrgp.estimator"),
+    "unknown_test_retry": (["lrgp.test_retry=always"], "lrgp.test_retry"),
     "ddqn_on_pendulum": (["env=pendulum", "agent.low=ddqn"], "agent.low"),
     "sac_on_minigrid": (["algo=sac"], "algo=sac"),
     "sac_her_on_minigrid": (["algo=sac_her", "env=minigrid_fourrooms"], "algo=sac_her"),

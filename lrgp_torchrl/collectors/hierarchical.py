@@ -57,13 +57,18 @@ class HierarchicalCollector(BaseCollector):
         run_limit: ``"actions"`` (a run is at most Hl actions, the thesis) or ``"forward"`` (at
             most Hl forward moves and 2 Hl actions, the author's MiniGrid rule).
         train: training mode (explore, write buffers and tables) or evaluation mode (deterministic
-            policies, epsilon 0, no writes; a not-allowed proposal is retried with noise; a run that
-            ends where it started fails the episode).
+            policies, epsilon 0, no writes; a penalised proposal is retried with noise, see
+            ``test_retry``; a run that ends where it started fails the episode).
         low_buffer / high_buffer: replay buffers (``extend``) for the low and high transitions.
         her: a :class:`~lrgp_torchrl.data.HindsightExperienceReplay` over the B envs, or None
             (low transitions are then written as they are, every step).
         estimator / one_run_pairs: of :func:`~lrgp_torchrl.data.high_level_transitions`.
         penalty: reward of penalised proposals; default ``-(Hh + 1)`` (thesis).
+        test_retry: evaluation only: which penalised proposals make the next one noisy (Section
+            4.3.4: "a new one is drawn using some noise to avoid repetition"): ``"not_allowed"``
+            (never-visited goals only, the thesis's text and the author's code) or ``"penalised"``
+            (also a proposal equal to the top goal or already achieved, which a deterministic
+            policy would otherwise repeat until Hh runs out).
         episodes_per_batch: the iterator yields once at least this many episodes finished.
         total_episodes: stop after this many episodes (-1: never).
         reset_finished: reset finished envs in place (training); False runs each env once.
@@ -88,6 +93,7 @@ class HierarchicalCollector(BaseCollector):
         estimator: str = "monte_carlo",
         one_run_pairs: bool = True,
         penalty: float | None = None,
+        test_retry: str = "not_allowed",
         episodes_per_batch: int = 1,
         total_episodes: int = -1,
         reset_finished: bool = True,
@@ -100,6 +106,8 @@ class HierarchicalCollector(BaseCollector):
             raise ValueError(f"horizons must be >= 1, got low_horizon={low_horizon}, high_horizon={high_horizon}")
         if run_limit not in ("actions", "forward"):
             raise ValueError(f"run_limit must be 'actions' or 'forward', got {run_limit!r}")
+        if test_retry not in ("not_allowed", "penalised"):
+            raise ValueError(f"test_retry must be 'not_allowed' or 'penalised', got {test_retry!r}")
         if run_limit == "forward" and env.forward_action is None:
             raise ValueError(f"run_limit='forward' needs an env with a forward action; {type(env).__name__} has none")
         self.trajs_per_batch = None
@@ -111,6 +119,7 @@ class HierarchicalCollector(BaseCollector):
         self.low_buffer, self.high_buffer, self.her = low_buffer, high_buffer, her
         self.estimator, self.one_run_pairs = estimator, one_run_pairs
         self.penalty = float(-(high_horizon + 1) if penalty is None else penalty)
+        self.test_retry = test_retry
         self.episodes_per_batch, self.total_episodes = episodes_per_batch, total_episodes
         self.reset_finished = reset_finished
         #: epsilon of the reachability and visited-goal look-ups (the thesis's epsilon-greedy True)
@@ -203,7 +212,7 @@ class HierarchicalCollector(BaseCollector):
                        if self.visited_goals is not None else torch.ones_like(ask))
             bad = ask & (same_as_top | achieved_now | ~allowed)
             if not self.train:
-                s["noise"] = torch.where(ask, ~allowed, s["noise"])
+                s["noise"] = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s["noise"])
             if self.train and self.high_buffer is not None and bool(bad.any()):
                 penalties.append(penalty_transitions(obs[bad], goal[bad], top[bad], self.penalty))
             self.stack.push(goal, ask & ~bad)

@@ -79,7 +79,7 @@ class LRGPLearner(_Learner):
             low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
         self.eval_collector = HierarchicalCollector(
             self.eval_env, self.proposer, self.low, self.reachability, self.visited, train=False,
-            reset_finished=False, seed=seed + 3, **common)
+            reset_finished=False, seed=seed + 3, test_retry=lc.test_retry, **common)
 
     def set_episode(self, episode: int):
         eps = super().set_episode(episode)
