@@ -65,6 +65,29 @@ def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, gamm
         torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
 
 
+def test_fused_sac_critic_only_step_leaves_the_actor_alone():
+    """``with_actor=False`` (a delayed policy step): the critics get the gradient of the critic
+    loss alone, the actor none; gradients already in ``.grad`` are accumulated into."""
+    torch.manual_seed(0)
+    agent = make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL)
+    batch = batch_for(GRID_GOALS)
+    loss = agent.loss_module
+    critic = [p for p in loss.qvalue_network_params.values(True, True) if p.requires_grad]
+    actor = [p for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    torch.manual_seed(1)
+    expected = torch.autograd.grad(loss(batch.clone())["loss_qvalue"], critic)
+    torch.manual_seed(1)
+    losses, total = agent._fused(batch.clone(), with_actor=False)
+    torch.testing.assert_close(total, losses["loss_qvalue"])
+    assert all(p.grad is None for p in actor)
+    for p, g in zip(critic, expected):
+        torch.testing.assert_close(p.grad, g, rtol=1e-4, atol=1e-6)
+    torch.manual_seed(1)
+    agent._fused(batch.clone(), with_actor=False)
+    for p, g in zip(critic, expected):
+        torch.testing.assert_close(p.grad, 2 * g, rtol=1e-4, atol=1e-6)
+
+
 @pytest.mark.parametrize("algo,action_spec", [CASES[0], CASES[2]], ids=["ddqn", "sac"])
 def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec):
     agents = []

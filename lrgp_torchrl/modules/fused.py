@@ -11,7 +11,12 @@ soft target update, ``state_dict`` and checkpoints are unchanged), with fewer, l
 - the two critics are one ensemble: ``SACLoss`` already stores their parameters stacked
   ``[2, out, in]``, so each layer of both critics is one ``baddbmm``;
 - the actor runs once on ``[s; s']`` (batch 2B);
-- DDQN's online and target passes on s' run without a graph.
+- DDQN's online and target passes on s' run without a graph;
+- the gradients are computed by hand, without autograd (:func:`_mlp_backward`: the chain rule
+  through the ReLU layers, two matrix products per layer; then SAC's min over critics, tanh
+  squashing and biased softplus), and written into the parameters' ``.grad``: autograd would
+  record and replay ~200 small graph nodes per SAC update, bookkeeping that on a CPU costs a
+  sizeable share of the arithmetic itself.
 
 ``tests/test_fused.py`` checks that the losses and every parameter's gradient equal the stock
 modules' on the same batch and the same random numbers (the critics' target actions are drawn
@@ -70,11 +75,10 @@ def _prefix(params: TensorDictBase) -> tuple:
     raise KeyError("no GoalConditionedMLP input scaling ('offset') among the loss module's parameters")
 
 
-def _mlp(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.Tensor:
+def _mlp(x: torch.Tensor, layers, scale, offset) -> torch.Tensor:
     """``GoalConditionedMLP.forward`` on a concatenated input, plain tensors: one ``addmm`` per
     layer, or for an ensemble with stacked parameters (``[E, out, in]``; ``x`` of shape
-    ``[E, B, in]``, or ``[B, in]`` shared by all members) one ``baddbmm`` per layer for all members.
-    ``detach`` cuts the graph to the parameters (gradients still reach ``x``)."""
+    ``[E, B, in]``, or ``[B, in]`` shared by all members) one ``baddbmm`` per layer for all members."""
     ensemble = layers[0][0].dim() == 3
     if ensemble:
         if x.dim() == 2:
@@ -83,12 +87,69 @@ def _mlp(x: torch.Tensor, layers, scale, offset, detach: bool = False) -> torch.
     x = torch.addcmul(offset, x, scale)
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
-        if detach:
-            w, b = w.detach(), b.detach()
         x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else torch.addmm(b, x, w.t())
         if i < last:
             x = x.relu()
     return x
+
+
+def _mlp_cached(x: torch.Tensor, layers, scale, offset):
+    """:func:`_mlp` without a graph, keeping each layer's input (the scaled input, then the ReLU
+    outputs) for :func:`_mlp_backward`."""
+    ensemble = layers[0][0].dim() == 3
+    if ensemble:
+        if x.dim() == 2:
+            x = x.expand(scale.shape[0], *x.shape)
+        scale, offset = scale.unsqueeze(1), offset.unsqueeze(1)
+    x = torch.addcmul(offset, x, scale)
+    inputs = [x]
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else torch.addmm(b, x, w.t())
+        if i < last:
+            x = x.relu_()
+            inputs.append(x)
+    return x, inputs
+
+
+def _mlp_backward(grad: torch.Tensor, inputs: list, layers, weights: bool = True, input_cols: int = 0,
+                  scale: torch.Tensor | None = None):
+    """Backpropagate ``grad`` (d loss / d output of :func:`_mlp_cached`) through the layers.
+
+    ``weights``: return the ``(d weight, d bias)`` of every layer (else skip them: the parameters
+    are constants of this loss). ``input_cols > 0``: also return
+    d loss / d (the last ``input_cols`` columns of the raw input, before the input ``scale``),
+    summed over ensemble members.
+    """
+    ensemble = layers[0][0].dim() == 3
+    grads = [None] * len(layers)
+    dz = grad
+    for i in range(len(layers) - 1, -1, -1):
+        w, _ = layers[i]
+        h = inputs[i]
+        if weights:
+            if ensemble:
+                grads[i] = (torch.bmm(dz.transpose(1, 2), h), dz.sum(1))
+            else:
+                grads[i] = (torch.mm(dz.t(), h), dz.sum(0))
+        if i > 0:
+            dh = torch.bmm(dz, w) if ensemble else torch.mm(dz, w)
+            dz = torch.ops.aten.threshold_backward(dh, h, 0.0)  # ReLU: pass where the output was > 0
+    dx = None
+    if input_cols:
+        w, scale = layers[0][0][..., -input_cols:], scale[..., -input_cols:]
+        dx = torch.bmm(dz, w).mul_(scale.unsqueeze(1)).sum(0) if ensemble else torch.mm(dz, w).mul_(scale)
+    return grads, dx
+
+
+def _set_grads(layers, grads):
+    """Write (accumulate) the gradients of :func:`_mlp_backward` into the parameters' ``.grad``."""
+    for (w, b), (dw, db) in zip(layers, grads):
+        for p, g in ((w, dw), (b, db)):
+            if p.grad is None:
+                p.grad = g
+            else:
+                p.grad.add_(g)
 
 
 def _batch_tensors(batch: TensorDictBase):
@@ -139,14 +200,19 @@ class FusedDDQN:
             next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
             next_value = _mlp(nobs, *self.target).gather(-1, next_action)
             target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
-        q = _mlp(obs, *self.online)
-        if self.one_hot:
-            pred = (q * action).sum(-1, keepdim=True)
-        else:
-            pred = q.gather(-1, action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long())
-        loss = (pred - target).pow(2).mean()
-        loss.backward()
-        return TensorDict(loss=loss.detach()), loss.detach()
+            layers, scale, offset = self.online
+            q, inputs = _mlp_cached(obs, layers, scale, offset)
+            if self.one_hot:
+                mask = action.to(q.dtype)
+            else:
+                index = action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long()
+                mask = torch.zeros_like(q).scatter_(-1, index, 1.0)
+            err = (q * mask).sum(-1, keepdim=True) - target
+            loss = err.pow(2).mean()
+            # d loss / d q: 2 (Q(s)[a] - y) / n at the taken action, 0 elsewhere
+            grads, _ = _mlp_backward(mask * err.mul(2.0 / err.shape[0]), inputs, layers)
+            _set_grads(layers, grads)
+        return TensorDict(loss=loss), loss
 
 
 class FusedSAC:
@@ -193,12 +259,14 @@ class FusedSAC:
         """Reparameterised action and its log-probability from the actor's raw output."""
         mean, std = self._loc_scale(out)
         u = torch.addcmul(mean, std, noise)
-        t = safetanh_noeps(u)
-        action = torch.addcmul(self.loc, t, self.half)
-        # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
+        action = torch.addcmul(self.loc, safetanh_noeps(u), self.half)
+        return action, self._log_prob(u, std, noise)
+
+    def _log_prob(self, u, std, noise):
+        """Normal log-density of ``u = mean + std noise``, minus log|d action / d u| (tanh:
+        2 (log 2 - u - softplus(-2u)), then the box's half widths)."""
         log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
-        log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
-        return action, log_prob
+        return log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
 
     def act(self, x: torch.Tensor, explore: bool, eps=None) -> dict:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
@@ -208,35 +276,61 @@ class FusedSAC:
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
         return {"action": torch.addcmul(self.loc, safetanh_noeps(u), self.half), "loc": mean, "scale": std}
 
-    def terms(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha):
-        """The critic and actor losses and the entropy estimate, from plain tensors and the
-        standard-normal draws of the next-state and current-state actions."""
-        n = obs.shape[0]
-        out = _mlp(torch.cat([obs, nobs]), *self.actor)
-        with torch.no_grad():
-            next_action, next_log_prob = self._sample(out[n:].detach(), next_noise)
-            next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
-            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
-            target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
-        pred = _mlp(torch.cat([obs, action], -1), *self.critic)
-        loss_qvalue = (pred - target).pow(2).sum(0).mean()
-        new_action, log_prob = self._sample(out[:n], noise)
-        q_new = _mlp(torch.cat([obs, new_action], -1), *self.critic, detach=True).amin(0).squeeze(-1)
-        loss_actor = (alpha * log_prob - q_new).mean()
-        return loss_qvalue, loss_actor, -log_prob.detach().mean()
-
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
+        """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
+        (computed by hand, see :meth:`_backward`); returns ``(losses, total)`` like the stock path."""
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         shape = (obs.shape[0], self.loc.shape[-1])
         # the stock loss draws the next-state actions first, then the actor's
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
-        loss_qvalue, loss_actor, entropy = self.terms(obs, nobs, action, reward, terminated, next_noise, noise,
-                                                      self.loss.log_alpha.detach().exp())
-        total = loss_qvalue + loss_actor if with_actor else loss_qvalue
-        total.backward()
-        losses = TensorDict(loss_actor=loss_actor.detach(), loss_qvalue=loss_qvalue.detach(), entropy=entropy)
-        return losses, total.detach()
+        with torch.no_grad():
+            losses = self._backward(obs, nobs, action, reward, terminated, next_noise, noise,
+                                    self.loss.log_alpha.detach().exp(), with_actor)
+        total = losses["loss_qvalue"] + losses["loss_actor"] if with_actor else losses["loss_qvalue"]
+        return losses, total
+
+    def _backward(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, with_actor):
+        """The losses of the class docstring and their gradients by hand: the chain rule through
+        the ReLU MLPs (:func:`_mlp_backward`), the critics' min, tanh and the biased softplus.
+        ``tests/test_fused.py`` checks every gradient against the stock ``SACLoss`` under autograd."""
+        n, dim = obs.shape[0], noise.shape[-1]
+        actor_layers, critic_layers = self.actor[0], self.critic[0]
+        out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
+        next_action, next_log_prob = self._sample(out[n:], next_noise)
+        next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
+        next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
+        target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
+        # critics: sum_i mean (Q_i(s, a) - y)^2
+        pred, critic_inputs = _mlp_cached(torch.cat([obs, action], -1), *self.critic)
+        err = pred - target
+        loss_qvalue = err.pow(2).sum(0).mean()
+        critic_grads, _ = _mlp_backward(err.mul(2.0 / n), critic_inputs, critic_layers)
+        # actor: mean(alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ = loc + half tanh(mean + std noise)
+        mean, raw_scale = out[:n].chunk(2, -1)
+        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
+        u = torch.addcmul(mean, std, noise)
+        t = safetanh_noeps(u)
+        new_action = torch.addcmul(self.loc, t, self.half)
+        log_prob = self._log_prob(u, std, noise)
+        q_new, q_inputs = _mlp_cached(torch.cat([obs, new_action], -1), *self.critic)
+        q_min = q_new.amin(0, keepdim=True)
+        loss_actor = (alpha * log_prob - q_min.view(n)).mean()
+        if with_actor:
+            # d/dQ_i of -min_i Q_i / n: -1/n at the minimum (split evenly between ties, as amin does)
+            at_min = (q_new == q_min).to(q_new.dtype)
+            _, d_action = _mlp_backward(at_min.div_(at_min.sum(0, keepdim=True)).mul_(-1.0 / n), q_inputs,
+                                        critic_layers, weights=False, input_cols=dim, scale=self.critic[1])
+            # u -> action (tanh onto the box), u -> log pi (d/du of -log(1 - tanh(u)^2) is 2 tanh(u)),
+            # std -> log pi (-log std) and u = mean + std noise
+            coef = alpha / n
+            d_u = torch.addcmul(t.mul(2.0 * coef), d_action * self.half, 1.0 - t * t)
+            d_std = torch.addcmul(-coef / std, d_u, noise)
+            d_raw = d_std.mul_(torch.sigmoid(raw_scale + self.scale_bias))
+            actor_grads, _ = _mlp_backward(torch.cat([d_u, d_raw], -1), [h[:n] for h in actor_inputs], actor_layers)
+            _set_grads(actor_layers, actor_grads)
+        _set_grads(critic_layers, critic_grads)
+        return TensorDict(loss_actor=loss_actor, loss_qvalue=loss_qvalue, entropy=-log_prob.mean())
 
 
 def fused_update(loss) -> FusedDDQN | FusedSAC | None:
