@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Tables and plots of docs/results.md from the runs of benchmarks/reproduce.sh.
-#   bash benchmarks/make_results.sh [RUNS_DIR]     (default: runs/results)
+#   bash benchmarks/make_results.sh [RUNS_DIR]     (default: runs/results; docs/results/runs works too)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 R=${1:-runs/results}
@@ -18,6 +18,21 @@ agg "$R"/lrgp_fourrooms_stock_s{0,1,2} "$R"/lrgp_fourrooms_s{0,1,2} "$R"/lrgp_fo
     --title "FourRooms 15x15, 3 seeds: stock vs fused updates, HER 1 vs 4 relabels"
 agg "$R"/lrgp_fourrooms_her4_s{0,1,2} "$R"/lrgp_fourrooms_her4_authorhigh_s{0,1,2} --group-by lrgp.one_run_pairs,lrgp.penalty \
     --out docs/results/fourrooms15_her4_authorhigh.md
+# test-time retries of every penalised proposal (lrgp.test_retry=penalised) against the author's rule,
+# on training-identical pairs (the evaluation protocol does not touch training): seeds 1 and 2 of the
+# hand-written-gradient her4 runs and their retry runs (seed 0's pair, her4_s0 and retry_s0, was made
+# with the autograd gradients and predates the test_retry key: compared in docs/results.md's text)
+agg "$R"/lrgp_fourrooms_her4_handgrad_s{1,2} "$R"/lrgp_fourrooms_her4_retry_s{1,2} \
+    --group-by lrgp.test_retry --out docs/results/fourrooms15_test_retry.md --plot docs/img/fourrooms15_test_retry.png \
+    --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
+    --title "FourRooms 15x15, her.n_relabel=4, seeds 1, 2: test-time retries"
+# before / after the hand-written gradients of lrgp_torchrl/modules/fused.py (no config key differs,
+# so one table per set): thesis settings seeds 0, 1 and her.n_relabel=4 seeds 1, 2
+agg "$R"/lrgp_fourrooms_stock_s{0,1} --group-by algorithm --out docs/results/fourrooms15_stock_s01.md
+agg "$R"/lrgp_fourrooms_s{0,1} --group-by algorithm --out docs/results/fourrooms15_autograd_s01.md
+agg "$R"/lrgp_fourrooms_handgrad_s{0,1} --group-by algorithm --out docs/results/fourrooms15_handgrad_s01.md
+agg "$R"/lrgp_fourrooms_her4_s{1,2} --group-by algorithm --out docs/results/fourrooms15_her4_autograd_s12.md
+agg "$R"/lrgp_fourrooms_her4_handgrad_s{1,2} --group-by algorithm --out docs/results/fourrooms15_her4_handgrad_s12.md
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
@@ -28,7 +43,8 @@ agg "$R"/lrgp_pendulum_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --group-b
 agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
     --out docs/results/pendulum10k.md --plot docs/img/pendulum10k.png \
     --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC+HER, 10,000 episodes (the thesis's budget), seed 0, B=16"
-# keep the measured runs' small files next to the docs
+# keep the measured runs' small files next to the docs (unless the tables were made from them)
+[ "$(realpath "$R")" = "$(realpath docs/results/runs)" ] && exit 0
 for d in "$R"/*/; do
   n=$(basename "$d"); mkdir -p "docs/results/runs/$n"
   cp "$d"/eval.csv "$d"/summary.json "$d"/config.yaml "docs/results/runs/$n/"

@@ -13,6 +13,16 @@ jobs() {
     echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.fused=false agent.high.fused=false"
     echo "lrgp_fourrooms_her4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
     echo "lrgp_fourrooms_her4_authorhigh_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.one_run_pairs=false lrgp.penalty=-15"
+    echo "lrgp_fourrooms_her4_retry_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.test_retry=penalised"
+  done
+  # runs again with the hand-written gradients of lrgp_torchrl/modules/fused.py (the
+  # lrgp_fourrooms_s* and lrgp_fourrooms_her4_s* runs in docs were made with its earlier autograd
+  # version; rerun now, their lines give hand-written-gradient runs too)
+  for s in 0 1; do
+    echo "lrgp_fourrooms_handgrad_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+  done
+  for s in 1 2; do
+    echo "lrgp_fourrooms_her4_handgrad_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
   done
   for s in 0 1 2; do
     echo "lrgp_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"

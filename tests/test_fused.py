@@ -95,7 +95,7 @@ def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec):
         torch.manual_seed(0)
         agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, fused=fused))
     assert agents[0].fused and not agents[1].fused
-    for step in range(5):
+    for step in range(200):  # long enough for a systematic gradient difference to show under Adam
         for agent in agents:
             torch.manual_seed(step)
             agent.update(batch_for(action_spec, seed=step))
