@@ -27,12 +27,12 @@ agg "$R"/lrgp_fourrooms_her4_handgrad_s{1,2} "$R"/lrgp_fourrooms_her4_retry_s{1,
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
     --title "FourRooms 15x15, her.n_relabel=4, seeds 1, 2: test-time retries"
 # before / after the hand-written gradients of lrgp_torchrl/modules/fused.py (no config key differs,
-# so one table per set): thesis settings seeds 0, 1 and her.n_relabel=4 seeds 1, 2
+# so one table per set): thesis settings seeds 0, 1 and her.n_relabel=4 seeds 0, 1, 2
 agg "$R"/lrgp_fourrooms_stock_s{0,1} --group-by algorithm --out docs/results/fourrooms15_stock_s01.md
 agg "$R"/lrgp_fourrooms_s{0,1} --group-by algorithm --out docs/results/fourrooms15_autograd_s01.md
 agg "$R"/lrgp_fourrooms_handgrad_s{0,1} --group-by algorithm --out docs/results/fourrooms15_handgrad_s01.md
-agg "$R"/lrgp_fourrooms_her4_s{1,2} --group-by algorithm --out docs/results/fourrooms15_her4_autograd_s12.md
-agg "$R"/lrgp_fourrooms_her4_handgrad_s{1,2} --group-by algorithm --out docs/results/fourrooms15_her4_handgrad_s12.md
+agg "$R"/lrgp_fourrooms_her4_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15_her4_autograd.md
+agg "$R"/lrgp_fourrooms_her4_handgrad_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15_her4_handgrad.md
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

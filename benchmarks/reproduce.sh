@@ -21,7 +21,7 @@ jobs() {
   for s in 0 1; do
     echo "lrgp_fourrooms_handgrad_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
   done
-  for s in 1 2; do
+  for s in 0 1 2; do
     echo "lrgp_fourrooms_her4_handgrad_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
   done
   for s in 0 1 2; do
