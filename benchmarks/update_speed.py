@@ -6,10 +6,11 @@ Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_a
 - ``lean``: the stock loss module with a fused AdamW and one foreach soft update (``fused=False``);
 - ``lean+novmap`` (SAC only): ``lean`` with ``deactivate_vmap=True`` on the stock SACLoss;
 - ``fused``: the default: ``lean`` plus the fused loss arithmetic of
-  ``lrgp_torchrl.modules.fused`` (same losses and gradients, fewer and larger ops);
+  ``lrgp_torchrl.modules.fused`` (same losses and gradients, fewer and larger ops, gradients
+  written by hand instead of through autograd);
 - ``compile``: ``lean`` plus ``torch.compile`` of the stock loss forward and backward;
 - ``compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
-- ``raw``: the same arithmetic in plain PyTorch (no TensorDict, no loss module), a floor.
+- ``raw``: the same arithmetic in plain PyTorch with autograd (no TensorDict, no loss module).
 
 Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]``
 """
