@@ -79,23 +79,12 @@ def _mlp(x: torch.Tensor, layers, scale, offset) -> torch.Tensor:
     """``GoalConditionedMLP.forward`` on a concatenated input, plain tensors: one ``addmm`` per
     layer, or for an ensemble with stacked parameters (``[E, out, in]``; ``x`` of shape
     ``[E, B, in]``, or ``[B, in]`` shared by all members) one ``baddbmm`` per layer for all members."""
-    ensemble = layers[0][0].dim() == 3
-    if ensemble:
-        if x.dim() == 2:
-            x = x.expand(scale.shape[0], *x.shape)
-        scale, offset = scale.unsqueeze(1), offset.unsqueeze(1)
-    x = torch.addcmul(offset, x, scale)
-    last = len(layers) - 1
-    for i, (w, b) in enumerate(layers):
-        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else torch.addmm(b, x, w.t())
-        if i < last:
-            x = x.relu()
-    return x
+    return _mlp_cached(x, layers, scale, offset)[0]
 
 
 def _mlp_cached(x: torch.Tensor, layers, scale, offset):
-    """:func:`_mlp` without a graph, keeping each layer's input (the scaled input, then the ReLU
-    outputs) for :func:`_mlp_backward`."""
+    """:func:`_mlp`, also returning each layer's input (the scaled input, then the ReLU outputs)
+    for :func:`_mlp_backward`."""
     ensemble = layers[0][0].dim() == 3
     if ensemble:
         if x.dim() == 2:
