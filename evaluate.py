@@ -215,8 +215,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the test env (default: the run's evaluation seed, seed + eval.seed_offset)")
     p.add_argument("--device", default=None, help="device (default: the run's)")
-    p.add_argument("--test-retry", choices=("not_allowed", "penalised"), default=None,
-                   help="LRGP: which penalised proposals are retried with noise (default: the run's lrgp.test_retry)")
+    p.add_argument("--test-retry", default=None,
+                   help="LRGP: which penalised proposals are retried with noise, 'not_allowed' or 'penalised' "
+                        "(default: the run's lrgp.test_retry; checked like the config key)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the metrics as JSON")
     p.add_argument("--gif", metavar="PATH", default=None, help="record test episode 0 as an animated GIF")
     p.add_argument("--mp4", metavar="PATH", default=None, help="record test episode 0 as MP4 (imageio + ffmpeg)")

@@ -254,7 +254,9 @@ def validate(cfg) -> None:
         _choice("lrgp.run_limit", lr.run_limit, ("actions", "forward"))
         _choice("lrgp.estimator", lr.estimator, ("monte_carlo", "bellman"))
         _choice("lrgp.reachability", lr.reachability, ("table", "mlp"))
-        _choice("lrgp.test_retry", lr.test_retry, ("not_allowed", "penalised"))
+        from .collectors.hierarchical import TEST_RETRY_RULES
+
+        _choice("lrgp.test_retry", lr.test_retry, TEST_RETRY_RULES)
         _positive("lrgp.reachability_capacity", lr.reachability_capacity)
 
 

@@ -127,6 +127,8 @@ def test_evaluate_test_retry_override(runs, capsys):
     assert learner.eval_collector.test_retry == cfg.lrgp.test_retry == "not_allowed"  # the run's own
     assert evaluate.main([str(runs["flat"]), "--test-retry", "penalised"]) == 2
     assert "LRGP runs only" in capsys.readouterr().err
+    assert evaluate.main([str(runs["lrgp0"]), "--test-retry", "always"]) == 2
+    assert "lrgp.test_retry" in capsys.readouterr().err
 
 
 def test_evaluate_flat_run(runs):

@@ -41,6 +41,8 @@ from .goal_stack import GoalStack
 __all__ = ["HierarchicalCollector", "EPISODE_STATS"]
 
 #: per-episode statistics the collector yields (one row per finished episode)
+#: evaluation rules for retrying a penalised proposal with noise (``test_retry``)
+TEST_RETRY_RULES = ("not_allowed", "penalised")
 EPISODE_STATS = ("success", "proposals", "steps", "runs", "run_successes", "max_proposals", "stuck", "time_limit")
 
 
@@ -106,8 +108,8 @@ class HierarchicalCollector(BaseCollector):
             raise ValueError(f"horizons must be >= 1, got low_horizon={low_horizon}, high_horizon={high_horizon}")
         if run_limit not in ("actions", "forward"):
             raise ValueError(f"run_limit must be 'actions' or 'forward', got {run_limit!r}")
-        if test_retry not in ("not_allowed", "penalised"):
-            raise ValueError(f"test_retry must be 'not_allowed' or 'penalised', got {test_retry!r}")
+        if test_retry not in TEST_RETRY_RULES:
+            raise ValueError(f"test_retry must be one of {TEST_RETRY_RULES}, got {test_retry!r}")
         if run_limit == "forward" and env.forward_action is None:
             raise ValueError(f"run_limit='forward' needs an env with a forward action; {type(env).__name__} has none")
         self.trajs_per_batch = None

@@ -245,17 +245,16 @@ class FusedSAC:
         return mean, nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
 
     def _sample(self, out: torch.Tensor, noise: torch.Tensor):
-        """Reparameterised action and its log-probability from the actor's raw output."""
+        """Reparameterised action and its log-probability from the actor's raw output, with the
+        squashed ``t = tanh(mean + std noise)`` and ``std`` that the gradients need."""
         mean, std = self._loc_scale(out)
         u = torch.addcmul(mean, std, noise)
-        action = torch.addcmul(self.loc, safetanh_noeps(u), self.half)
-        return action, self._log_prob(u, std, noise)
-
-    def _log_prob(self, u, std, noise):
-        """Normal log-density of ``u = mean + std noise``, minus log|d action / d u| (tanh:
-        2 (log 2 - u - softplus(-2u)), then the box's half widths)."""
+        t = safetanh_noeps(u)
+        action = torch.addcmul(self.loc, t, self.half)
+        # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
         log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
-        return log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
+        log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
+        return action, log_prob, t, std
 
     def act(self, x: torch.Tensor, explore: bool, eps=None) -> dict:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
@@ -286,7 +285,7 @@ class FusedSAC:
         n, dim = obs.shape[0], noise.shape[-1]
         actor_layers, critic_layers = self.actor[0], self.critic[0]
         out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
-        next_action, next_log_prob = self._sample(out[n:], next_noise)
+        next_action, next_log_prob, _, _ = self._sample(out[n:], next_noise)
         next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
         next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
         target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
@@ -296,12 +295,7 @@ class FusedSAC:
         loss_qvalue = err.pow(2).sum(0).mean()
         critic_grads, _ = _mlp_backward(err.mul(2.0 / n), critic_inputs, critic_layers)
         # actor: mean(alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ = loc + half tanh(mean + std noise)
-        mean, raw_scale = out[:n].chunk(2, -1)
-        std = nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
-        u = torch.addcmul(mean, std, noise)
-        t = safetanh_noeps(u)
-        new_action = torch.addcmul(self.loc, t, self.half)
-        log_prob = self._log_prob(u, std, noise)
+        new_action, log_prob, t, std = self._sample(out[:n], noise)
         q_new, q_inputs = _mlp_cached(torch.cat([obs, new_action], -1), *self.critic)
         q_min = q_new.amin(0, keepdim=True)
         loss_actor = (alpha * log_prob - q_min.view(n)).mean()
@@ -315,7 +309,7 @@ class FusedSAC:
             coef = alpha / n
             d_u = torch.addcmul(t.mul(2.0 * coef), d_action * self.half, 1.0 - t * t)
             d_std = torch.addcmul(-coef / std, d_u, noise)
-            d_raw = d_std.mul_(torch.sigmoid(raw_scale + self.scale_bias))
+            d_raw = d_std.mul_(torch.sigmoid(out[:n, dim:] + self.scale_bias))  # d softplus(raw + bias)
             actor_grads, _ = _mlp_backward(torch.cat([d_u, d_raw], -1), [h[:n] for h in actor_inputs], actor_layers)
             _set_grads(actor_layers, actor_grads)
         _set_grads(critic_layers, critic_grads)
