@@ -2,6 +2,8 @@
 # The measured runs behind docs/results.md, two at a time (2-core machine), each run single-threaded.
 #   bash benchmarks/reproduce.sh [OUT_DIR]        (default: runs/results)
 # Each line is one `python train.py ...` run; its eval.csv/summary.json/config.yaml land in OUT_DIR/<name>/.
+# ONLY=<regex> runs only the jobs whose name matches (e.g. ONLY='^high_' for the base-learner study);
+# JOBS=<n> runs n at a time (default 2); a job whose OUT_DIR/<name>/summary.json exists is skipped.
 # Then: python scripts/aggregate.py OUT_DIR/<group>* --plot ... (see docs/results.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,6 +39,18 @@ jobs() {
   echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "lrgp_pendulum10k_s0 env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
   echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
+  # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
+  # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
+  # estimation (Figure 5.5), Hl = 8 against 4 (Figure 5.8), FourRooms without the visited-goal
+  # history (Figure 5.7)
+  for s in 0 1 2; do
+    for h in ddqn td3 ddpg; do
+      echo "high_${h}_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s agent.high=$h"
+    done
+    echo "bellman_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s lrgp.estimator=bellman"
+    echo "hl8_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s env.low_horizon=8"
+  done
+  echo "novisited_fourrooms_s0 env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 env.visited_goals=false"
 }
 run_one() {
   name=$1; shift
@@ -45,4 +59,4 @@ run_one() {
     > "$OUT/$name.log" 2>&1 && echo "done $name" || echo "FAILED $name (see $OUT/$name.log)"
 }
 export -f run_one; export OUT
-jobs | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one "$@"' _
+jobs | { if [ -n "${ONLY:-}" ]; then grep -E -- "^[^ ]*(${ONLY})" || true; else cat; fi; } | xargs -r -P "${JOBS:-2}" -L 1 bash -c 'run_one "$@"' _

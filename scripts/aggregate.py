@@ -16,7 +16,10 @@ that reached it, with how many did), the area under the test-success curve (the 
 evaluations, ``summary.json``'s ``success_auc``) and the wall time. The plot shows, per group,
 the mean test success rate against the training episode with a band of the spread over runs
 (min-max, or ± std), and optionally a reference curve (a CSV with columns ``episode`` and
-``success_rate``).
+``success_rate``). ``--metrics`` adds one panel per further ``eval.csv`` column, e.g. the thesis's
+Figure 5.8 (subgoals asked per test episode, low-level run success)::
+
+    python scripts/aggregate.py runs/hl4* runs/hl8* --plot f58.png --metrics subgoals_mean,low_success_rate
 """
 from __future__ import annotations
 
@@ -51,6 +54,8 @@ class Run:
     success_rate: np.ndarray
     wall_time_s: np.ndarray
     summary: dict = field(default_factory=dict)
+    #: every column of eval.csv (``success_rate`` included) as floats, NaN where empty
+    columns: dict = field(default_factory=dict)
 
     @property
     def seed(self):
@@ -136,7 +141,8 @@ def load_run(run_dir) -> Run | None:
                episode=np.array([int(float(r["episode"])) for r in rows]),
                success_rate=np.array([_float(r["success_rate"]) for r in rows]),
                wall_time_s=np.array([_float(r.get("wall_time_s")) for r in rows]),
-               summary=summary)
+               summary=summary,
+               columns={k: np.array([_float(r.get(k)) for r in rows]) for k in rows[0] if k != "episode"})
 
 
 # --- grouping --------------------------------------------------------------------------------------
@@ -273,16 +279,33 @@ def markdown_table(rows, threshold: float = 0.9) -> str:
 
 
 # --- plotting --------------------------------------------------------------------------------------
-def curve(group: Group, band: str = "minmax"):
-    """``(episodes, mean, low, high)`` of a group's test-success curves, on the union of their
-    evaluation episodes up to the shortest run's last one (curves interpolated linearly)."""
+def _values(run: Run, metric: str) -> np.ndarray:
+    if metric == "success_rate":
+        return run.success_rate
+    if metric not in run.columns:
+        known = ", ".join(k for k in run.columns if k != "success_rate")
+        raise AggregateError(f"{run.path / 'eval.csv'} has no column {metric!r} (it has: {known})")
+    return run.columns[metric]
+
+
+def curve(group: Group, band: str = "minmax", metric: str = "success_rate"):
+    """``(episodes, mean, low, high)`` of a group's curves of ``metric`` (an ``eval.csv`` column;
+    default the test success rate), on the union of their evaluation episodes up to the shortest
+    run's last one (curves interpolated linearly; evaluations where a run has no value, e.g. the
+    mean subgoals of successful episodes when none succeeded, are left out of its curve)."""
     last = min(int(r.episode[-1]) for r in group.runs)
     grid = np.unique(np.concatenate([r.episode[r.episode <= last] for r in group.runs]))
-    ys = np.stack([np.interp(grid, r.episode, r.success_rate) for r in group.runs])
+    ys = []
+    for r in group.runs:
+        y = _values(r, metric)
+        ok = np.isfinite(y)
+        ys.append(np.interp(grid, r.episode[ok], y[ok]) if ok.any() else np.full(grid.shape, np.nan))
+    ys = np.stack(ys)
     mean = ys.mean(0)
+    lo_clip, hi_clip = (0, 1) if metric.endswith("_rate") else (-np.inf, np.inf)
     if band == "std":
         sd = ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(mean)
-        return grid, mean, np.clip(mean - sd, 0, 1), np.clip(mean + sd, 0, 1)
+        return grid, mean, np.clip(mean - sd, lo_clip, hi_clip), np.clip(mean + sd, lo_clip, hi_clip)
     return grid, mean, ys.min(0), ys.max(0)
 
 
@@ -300,9 +323,10 @@ def read_reference(path):
 
 
 def plot_curves(groups, path=None, band: str = "minmax", reference=None, reference_label: str = "reference",
-                title: str | None = None):
+                title: str | None = None, metrics=()):
     """Mean test success rate per group with its spread band, and an optional reference
-    ``(episode, success_rate)`` curve; saved to ``path`` if given. Returns the figure."""
+    ``(episode, success_rate)`` curve; one more panel, side by side, per name in ``metrics``
+    (``eval.csv`` columns, e.g. ``subgoals_mean``); saved to ``path`` if given. Returns the figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -310,22 +334,34 @@ def plot_curves(groups, path=None, band: str = "minmax", reference=None, referen
 
     if band not in ("minmax", "std"):
         raise AggregateError(f"band must be 'minmax' or 'std', got {band!r}")
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for g in groups:
-        x, mean, lo, hi = curve(g, band)
-        (line,) = ax.plot(x, mean, label=f"{g.label} (n={len(g.runs)})")
-        if len(g.runs) > 1:
-            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-    if reference is not None:
-        rx, ry = reference
-        ax.plot(rx, ry, color="black", linestyle="--", label=reference_label)
-    ax.set_xlabel("training episode")
-    ax.set_ylabel("test success rate")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
+    panels = ["success_rate", *[m for m in metrics if m != "success_rate"]]
+    for m in panels[1:]:  # unknown columns fail before anything is drawn
+        for g in groups:
+            for r in g.runs:
+                _values(r, m)
+    fig, axes = plt.subplots(1, len(panels), figsize=(7 if len(panels) == 1 else 4.6 * len(panels), 4.2),
+                             squeeze=False)
+    for ax, metric in zip(axes[0], panels):
+        for g in groups:
+            x, mean, lo, hi = curve(g, band, metric)
+            (line,) = ax.plot(x, mean, label=f"{g.label} (n={len(g.runs)})")
+            if len(g.runs) > 1:
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+        if reference is not None and metric == "success_rate":
+            rx, ry = reference
+            ax.plot(rx, ry, color="black", linestyle="--", label=reference_label)
+        ax.set_xlabel("training episode")
+        ax.set_ylabel("test success rate" if metric == "success_rate" else metric)
+        if metric.endswith("_rate"):
+            ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
     spread = "min-max" if band == "minmax" else "± std"
-    ax.set_title(title or f"test success rate (mean, {spread} band over runs)", fontsize=10)
-    ax.legend(fontsize=8, loc="lower right")
+    text = title or f"test success rate (mean, {spread} band over runs)"
+    if len(panels) == 1:
+        axes[0, 0].set_title(text, fontsize=10)
+    else:
+        fig.suptitle(text, fontsize=10)
+    axes[0, 0].legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)
@@ -350,6 +386,8 @@ def _parser():
     p.add_argument("--reference", help="CSV with columns episode,success_rate to overlay on the plot")
     p.add_argument("--reference-label", default=None, help="legend label of --reference (default: its file name)")
     p.add_argument("--title", default=None, help="plot title")
+    p.add_argument("--metrics", help="comma-separated eval.csv columns to plot in panels beside the success "
+                                     "rate (e.g. subgoals_mean,low_success_rate)")
     return p
 
 
@@ -358,6 +396,8 @@ def main(argv=None) -> int:
     try:
         if not 0.0 <= args.threshold <= 1.0:
             raise AggregateError(f"--threshold must be in [0, 1], got {args.threshold}")
+        if args.metrics and not args.plot:
+            raise AggregateError("--metrics adds plot panels: give --plot too")
         reference = read_reference(args.reference) if args.reference else None
         runs = [r for r in map(load_run, find_runs(args.paths)) if r is not None]
         if not runs:
@@ -372,7 +412,7 @@ def main(argv=None) -> int:
             print(f"wrote {args.out} ({len(runs)} runs in {len(groups)} groups)")
         if args.plot:
             label = args.reference_label or (Path(args.reference).stem if args.reference else "reference")
-            plot_curves(groups, args.plot, args.band, reference, label, args.title)
+            plot_curves(groups, args.plot, args.band, reference, label, args.title, _keys(args.metrics) or ())
             print(f"wrote {args.plot}")
     except AggregateError as err:
         print(f"error: {err}", file=sys.stderr)

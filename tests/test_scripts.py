@@ -276,6 +276,35 @@ def test_aggregate_groups_and_statistics(tmp_path):
     assert len(by_lr) == 1 and len(by_lr[0].runs) == 5
 
 
+def test_aggregate_metric_panels(tmp_path, capsys):
+    """--metrics plots further eval.csv columns (thesis Figure 5.8: subgoals, low-level success)
+    beside the success rate; evaluations without a value are left out of a run's curve."""
+    for seed, sub in ((0, [15, "", 4]), (1, [13, 6, 2])):
+        d = tmp_path / f"r{seed}"
+        _fake_run(d, _cfg(seed), [10, 20, 30], [0.0, 0.5, 1.0])
+        rows = list(csv.reader(open(d / "eval.csv")))
+        rows[0].append("subgoals_success_mean")
+        for row, v in zip(rows[1:], sub):
+            row.append(v)
+        with open(d / "eval.csv", "w", newline="") as f:
+            csv.writer(f).writerows(rows)
+    runs = [aggregate.load_run(tmp_path / f"r{s}") for s in (0, 1)]
+    group = aggregate.group_runs(runs)[0]
+    x, mean, lo, hi = aggregate.curve(group, metric="subgoals_success_mean")
+    assert list(x) == [10, 20, 30]
+    assert mean.tolist() == pytest.approx([14, np.mean([np.interp(20, [10, 30], [15, 4]), 6]), 3])
+    assert lo[-1] == 2 and hi[0] == 15  # not clipped to [0, 1]: not a rate
+    png = tmp_path / "m.png"
+    assert aggregate.main([str(tmp_path), "--plot", str(png), "--metrics", "subgoals_success_mean"]) == 0
+    assert _is_png(png)
+    fig = aggregate.plot_curves([group], metrics=["subgoals_success_mean"])
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "subgoals_success_mean"
+    assert aggregate.main([str(tmp_path), "--plot", str(png), "--metrics", "no_such_column"]) == 2
+    assert "no_such_column" in capsys.readouterr().err
+    assert aggregate.main([str(tmp_path), "--metrics", "subgoals_success_mean"]) == 2
+    assert "--plot" in capsys.readouterr().err
+
+
 def test_aggregate_errors(tmp_path, capsys):
     assert aggregate.main([str(tmp_path)]) == 2
     assert "no eval.csv" in capsys.readouterr().err
