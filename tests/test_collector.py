@@ -89,7 +89,8 @@ def test_unreachable_goals_end_the_episode_after_hh_proposals():
     c = collector(env, high, ConstReach(False), hh=5)
     stats = next(iter(c))
     assert stats["max_proposals"].all() and not stats["success"].any()
-    assert (stats["proposals"] == 6).all()  # Hh + 1 "not reachable" answers
+    # Hh proposals; the (Hh+1)-th "not reachable" answer ends the episode without a proposal
+    assert (stats["proposals"] == 5).all()
     assert (stats["steps"] == 0).all()  # a proposal never steps the env
 
 
@@ -98,7 +99,7 @@ def test_bad_proposals_become_penalty_transitions_and_are_not_pushed():
     high = ScriptedHigh(lambda obs, g: g.clone())  # always the top goal itself: penalised
     c = collector(env, high, ConstReach(False), hh=4)
     stats = next(iter(c))
-    assert (stats["proposals"] == 5).all()
+    assert (stats["proposals"] == 4).all()
     hb = c.high_buffer
     n = stats.shape[0]
     assert len(hb) == 4 * n  # Hh bad proposals per episode, none of them pushed, no runs
@@ -195,7 +196,7 @@ def test_evaluation_retries_penalised_proposals_with_noise(test_retry):
     c = HierarchicalCollector(env, ScriptedHigh(same_as_top), OracleLow(env), ConstReach(False), None,
                               low_horizon=4, high_horizon=6, train=False, seed=0, test_retry=test_retry)
     stats = c.rollout_episodes()
-    assert stats["max_proposals"].all() and (stats["proposals"] == 7).all()
+    assert stats["max_proposals"].all() and (stats["proposals"] == 6).all()
     tops = torch.stack(tops)  # [calls, B, 2]: the top goal each proposal was asked for
     moved = (tops != tops[0]).any(-1)  # tops[0]: the episode goals
     if test_retry == "not_allowed":
@@ -217,7 +218,7 @@ def test_never_visited_proposals_are_penalised():
     c = HierarchicalCollector(env, high, OracleLow(env), ConstReach(False), visited, low_horizon=4,
                               high_horizon=3, low_buffer=rb(), high_buffer=rb(), seed=0)
     stats = next(iter(c))
-    assert (stats["proposals"] == 4).all()
+    assert (stats["proposals"] == 3).all()
     d = c.high_buffer[: len(c.high_buffer)]
     assert len(d) == 3 * stats.shape[0] and (d["next", "reward"] == -4.0).all()
     assert (d["action"] == wall).all()
@@ -250,3 +251,114 @@ def test_direct_env_steps_collect_what_public_steps_collect():
     (s0, l0, h0), (s1, l1, h1) = outs
     assert torch.equal(s0, s1) and len(l0) == len(l1) > 0 and len(h0) == len(h1)
     assert (l0 == l1).all() and (h0 == h1).all()
+
+
+def _place(c, env, start, goal):
+    """Put env 0 of a one-env MiniGrid collector at ``start`` (x, y, dir) with episode ``goal``."""
+    env._state = torch.tensor([start], dtype=torch.float32)
+    env._goal = torch.tensor([goal], dtype=torch.float32)
+    env._steps.zero_()
+    c._td = TensorDict(observation=env._state.clone(), achieved_goal=env._state[:, :2].clone(),
+                       desired_goal=env._goal.clone(), batch_size=[1])
+    c._start_episodes(torch.ones(1, dtype=torch.bool))
+
+
+class ReachOnly(ConstReach):
+    """Reachable: only the goal ``g`` (so the episode goal gets a subgoal first)."""
+
+    def __init__(self, g):
+        super().__init__(False)
+        self.g = torch.tensor(g)
+
+    def query(self, states, goals, epsilon=0.0, generator=None):
+        return (goals == self.g).all(-1)
+
+
+def test_env_termination_ends_the_episode_a_success_only_on_its_goal():
+    """Walking over the episode goal on the way to a subgoal ends the episode (the env terminates):
+    a success, with the subgoal still on the stack. A termination elsewhere is a failure."""
+    env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=0)
+    c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: torch.tensor([[3.0, 0.0]])), OracleLow(env),
+                              ReachOnly([3.0, 0.0]), None, low_horizon=4, high_horizon=5, run_limit="actions",
+                              train=False, reset_finished=False, seed=0)
+    c._init_state()
+    _place(c, env, [0, 0, 0], [1, 0])  # the subgoal (3, 0) lies beyond the goal (1, 0)
+    stats = c._tick()
+    assert stats["success"].tolist() == [True] and c.stack.depth.tolist() == [2]
+
+    class TerminatesAnywhere(type(env)):
+        def _step(self, td):
+            out = super()._step(td)
+            out["terminated"] = torch.ones_like(out["terminated"])
+            out["done"] = out["terminated"].clone()
+            return out
+
+    env = TerminatesAnywhere(size=5, batch_size=(1,), seed=0)
+    c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: torch.tensor([[3.0, 0.0]])), OracleLow(env),
+                              ReachOnly([3.0, 0.0]), None, low_horizon=4, high_horizon=5, run_limit="actions",
+                              train=False, reset_finished=False, seed=0)
+    c._init_state()
+    _place(c, env, [0, 0, 0], [4, 4])
+    stats = c._tick()
+    assert stats.shape[0] == 1 and stats["success"].tolist() == [False]
+
+
+def test_a_run_that_reaches_its_subgoal_is_never_stuck():
+    """Continuous goals: a run can end within tolerance of both its start and its subgoal; it
+    reached the subgoal, so the evaluation must not fail it as "stuck"."""
+    import math
+
+    env = make_env("pendulum", batch_size=(1,), seed=0, start_noise=0.0)
+
+    class NotTheEpisodeGoal(ConstReach):
+        def query(self, states, goals, epsilon=0.0, generator=None):
+            return ~(goals.abs() < 1e-6).all(-1)
+
+    class Push:
+        def act(self, td, explore=True):
+            td["action"] = torch.full((td.shape[0], 1), -2.0)
+            return td
+
+    sub = torch.tensor([[math.pi - 0.2, 0.0]])  # 0.2 rad from the start: not achieved there
+    c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: sub.clone()), Push(), NotTheEpisodeGoal(False), None,
+                              low_horizon=15, high_horizon=15, train=False, seed=0)
+    stats = c.rollout_episodes()
+    assert stats["run_successes"][0] >= 1
+    assert not stats["stuck"].any()
+
+
+def test_reachability_negatives_come_only_from_runs_that_used_their_horizon():
+    """Section 4.3.3: a learned classifier's negative is a run of Hl steps that missed its goal,
+    not a run the env's time limit cut short."""
+
+    class Recording(ConstReach):
+        learns_from_negatives = True
+
+        def __init__(self):
+            super().__init__(True)
+            self.negatives = []
+
+        def add_negative(self, states, goals):
+            self.negatives.append((states.clone(), goals.clone()))
+
+    for max_steps, hl, expected in ((2, 4, 0), (50, 2, 1)):
+        env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=0, max_steps=max_steps)
+        reach = Recording()
+        c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), OracleLow(env), reach, None, low_horizon=hl,
+                                  high_horizon=5, run_limit="actions", low_buffer=rb(), high_buffer=rb(), seed=0,
+                                  reset_finished=False)
+        c._init_state()
+        _place(c, env, [0, 0, 0], [3, 0])  # 3 forward moves away
+        for _ in range(hl):
+            c._tick()
+        assert len(reach.negatives) == expected, (max_steps, hl)
+        if expected:
+            (states, goals), = reach.negatives
+            assert states.tolist() == [[0.0, 0.0, 0.0]] and goals.tolist() == [[3.0, 0.0]]
+
+
+def test_a_non_finite_proposal_raises():
+    env = make_env("minigrid_empty", batch_size=(2,), size=5, seed=0)
+    c = collector(env, ScriptedHigh(lambda o, g: torch.full_like(g, float("nan"))), ConstReach(False))
+    with pytest.raises(RuntimeError, match="non-finite goal"):
+        next(iter(c))

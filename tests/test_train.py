@@ -223,6 +223,35 @@ def test_resume_flat_baseline_mid_episode(tmp_path):
     are in progress (the collector's carrier, the envs' state and HER's pending steps resume)."""
     overrides = ["algo=ddqn_her", *GRID, "train.num_envs=4", "eval.every=25", "eval.episodes=5", *SMALL]
     _check_resume(tmp_path, overrides, half=50, full=100, every=25)
+    # resuming a run that already finished evaluates nothing more: eval.csv and summary unchanged
+    b = tmp_path / "resumed"
+    rows, summary = _rows_but_wall_time(b), json.loads((b / "summary.json").read_text())
+    assert_ok(run_train(f"resume={b}", "train.episodes=100", run_dir=tmp_path / "resume_again"))
+    assert _rows_but_wall_time(b) == rows
+    timing = ("wall_time_s", "episodes_per_s")
+    again = json.loads((b / "summary.json").read_text())
+    assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in summary.items() if k not in timing}
+
+
+def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
+    """Table A.3's epsilon-greedy schedule (Figure A.1) drives every DDQN: the low agent's and a
+    DDQN high agent's exploration, and the collector's epsilon-greedy answers, alike."""
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.training.loop import LRGPLearner
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=["agent.high=ddqn", *GRID, *SMALL])
+    validate_all(cfg)
+    learner = LRGPLearner(cfg, 0)
+    for episode in (0, 2000, 20000):
+        eps = learner.set_episode(episode)
+        assert learner.low.epsilon == pytest.approx(eps)
+        assert learner.high.epsilon == pytest.approx(eps)
+        assert learner.collector.epsilon == pytest.approx(eps)
+    assert eps == pytest.approx(cfg.exploration.end, abs=1e-4)
 
 
 # --- bad configs fail fast --------------------------------------------------------------------

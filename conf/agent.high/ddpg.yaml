@@ -2,7 +2,7 @@
 defaults:
   - agent_schema
 algorithm: ddpg
-gamma: ${env.gamma}
+gamma: 1.0  # the high hierarchy's gamma (Section 4.3.2), whatever the env's; only the Bellman estimator reads it
 tau: 0.005
 hidden: [128, 128, 128, 128]
 lr: 3.0e-4

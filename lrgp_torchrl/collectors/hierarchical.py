@@ -15,7 +15,9 @@ B episodes run in parallel on one batched goal env. Each tick, vectorised over t
    moves within 2 Hl actions: ``run_limit="forward"``, the author's rule for MiniGrid), or on the
    env's time limit; its positive state-goal pairs go to the reachability table, its end state to
    the episode's run endpoints, and every goal it achieves is popped. An episode ends on an empty
-   stack (success), after more than Hh proposals, or on the env's time limit; its run endpoints
+   stack (success), after more than Hh proposals, on the env's time limit, or when the env
+   terminates (a success if the episode's goal was reached on the way to a subgoal; the author's
+   code ignores the env's end and walks on to the subgoal instead); its run endpoints
    are expanded into high-level transitions (Section 4.3.2), its low transitions relabelled by
    HER, and the env is reset in place.
 
@@ -206,6 +208,10 @@ class HierarchicalCollector(BaseCollector):
                 continue
             goal = self.high.propose(TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1]),
                                      explore=self.train)
+            if not bool(torch.isfinite(goal[ask]).all()):  # NaN would pass every penalty check unseen
+                bad_goals = goal[ask][~torch.isfinite(goal[ask]).all(-1)][:3].tolist()
+                raise RuntimeError(f"the high level proposed a non-finite goal (e.g. {bad_goals}): its network "
+                                   "or the observation it was given holds NaN or inf")
             if not self.train:
                 goal = torch.where(s["noise"].unsqueeze(-1), self._noisy(goal), goal)
             same_as_top = self.goal_achieved(goal, top)
@@ -288,16 +294,24 @@ class HierarchicalCollector(BaseCollector):
             s["end_ag"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_ag, s["end_ag"][self._rows, n])
             if self.train:
                 with self.timer("reachability"):
-                    self._learn_reachability(run_end, run_end & ~reached, top)
+                    # a negative is a run that used its whole horizon Hl and missed (Section 4.3.3),
+                    # not one cut short by the env's time limit or termination
+                    self._learn_reachability(run_end, run_end & ~reached & limit, top)
             self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
             s["in_run"] = s["in_run"] & ~run_end
             if not self.train:
-                stuck = run_end & ~moved
+                # with tolerances (continuous goals) the end state can be within tolerance of both
+                # the start and the subgoal: a run that reached its subgoal is never "stuck"
+                stuck = run_end & ~moved & ~reached
         if self.train and self.visited_goals is not None:
             self.visited_goals.add(next_ag[acting], check=False)
 
-        success = acting & ((self.stack.depth == 0) | env_terminated)
-        ended = (s["alive"] & failed) | success | env_truncated | stuck
+        # success: an empty stack, or the env ending the episode on its own goal, reached in passing
+        # during a run towards a subgoal (an env that terminates for another reason, e.g. a
+        # third-party env's failure state, ends the episode as a failure)
+        reached_final = self.goal_achieved(next_ag, nxt["desired_goal"])
+        success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
+        ended = (s["alive"] & failed) | success | env_truncated | env_terminated | stuck
         low_step = None
         if self.train:
             low_step = TensorDict(
@@ -314,7 +328,9 @@ class HierarchicalCollector(BaseCollector):
         if not bool(ended.any()):
             return None
         stats = TensorDict(
-            success=success[ended], proposals=s["proposals"][ended], steps=s["steps"][ended],
+            # goal proposals made (at most Hh: the (Hh+1)-th "not reachable" answer ends the episode
+            # without one), as the author logs them and thesis Figure 5.8a counts them
+            success=success[ended], proposals=s["proposals"][ended].clamp(max=self.high_horizon), steps=s["steps"][ended],
             runs=s["runs"][ended], run_successes=s["run_successes"][ended],
             max_proposals=failed[ended] & ~success[ended], stuck=stuck[ended] & ~success[ended],
             time_limit=env_truncated[ended] & ~success[ended], batch_size=[int(ended.sum())],

@@ -82,7 +82,11 @@ class LRGPLearner(_Learner):
             reset_finished=False, seed=seed + 3, test_retry=lc.test_retry, **common)
 
     def set_episode(self, episode: int):
+        """The epsilon of Figure A.1 for this episode: the low agent's exploration, a DDQN high
+        agent's (Table A.3's epsilon-greedy holds for every DDQN), and the collector's
+        epsilon-greedy reachability and visited-goal answers."""
         eps = super().set_episode(episode)
+        self.high.set_epsilon(eps)
         self.collector.epsilon = eps
         return eps
 
@@ -257,12 +261,14 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     seed = int(cfg.seed)
     torch.manual_seed(seed)
     learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, seed)
-    episode, elapsed, curve = 0, 0.0, []
+    episode, elapsed, curve, last_eval = 0, 0.0, [], {}
     if ckpt is not None:
         learner.load_state_dict(ckpt["learner"])
         set_rng_state(ckpt["rng"])
         episode, elapsed, curve = ckpt["episode"], ckpt["wall_time_s"], ckpt["curve"]
         learner.updates = ckpt.get("updates", 0)
+        # the last evaluation: a resumed run that had already finished does not evaluate again
+        last_eval = ckpt.get("last_eval", {})
     OmegaConf.save(cfg, run_dir / "config.yaml")
     csv_file = EvalCSV(run_dir / "eval.csv", resume_episode=episode if ckpt is not None else None)
     logger = make_logger(cfg.logger.backend, run_dir, f"{cfg.algorithm}_{cfg.env.name}_seed{seed}",
@@ -270,7 +276,6 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     total = int(cfg.train.episodes)
     progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode)
     t0 = time.perf_counter() - elapsed
-    last_eval = {}
     recent = []
 
     def wall():
@@ -290,7 +295,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
 
     def checkpoint():
         save_atomic({"episode": episode, "wall_time_s": wall(), "curve": curve, "rng": rng_state(),
-                     "updates": learner.updates,
+                     "updates": learner.updates, "last_eval": last_eval,
                      "learner": learner.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True)},
                     run_dir / "checkpoints" / "last.pt")
 
