@@ -39,6 +39,8 @@ jobs() {
   echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "lrgp_pendulum10k_s0 env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
   echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum_g098_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.gamma=0.98"
+  echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
   # estimation (Figure 5.5), Hl = 8 against 4 (Figure 5.8), FourRooms without the visited-goal
