@@ -233,6 +233,9 @@ def main(argv=None) -> int:
         if not args.fps > 0:
             raise EvaluationError(f"--fps must be positive, got {args.fps}")
         _check_run_dir(args.run_dir)
+        for flag, out in (("--gif", args.gif), ("--mp4", args.mp4), ("--json", args.json)):
+            if out is not None and not Path(out).resolve().parent.is_dir():
+                raise EvaluationError(f"{flag} {out}: the directory {Path(out).resolve().parent} does not exist")
         imageio = _check_video_writer() if args.mp4 else None
         record = bool(args.gif or args.mp4)
         metrics, frames, info = evaluate_run(args.run_dir, args.episodes, args.seed, record=record,

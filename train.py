@@ -38,7 +38,11 @@ def main(cfg: DictConfig) -> float:
         raise SystemExit(2)
     from lrgp_torchrl.training.loop import train
 
-    summary = train(cfg, run_dir)
+    try:
+        summary = train(cfg, run_dir)
+    except ConfigError as err:  # e.g. a resume asking for fewer episodes than the run has done
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2)
     print(f"done: {summary['episodes']} episodes, test success {summary['success_rate']:.3f}, "
           f"{summary['wall_time_s']:.1f} s ({summary['episodes_per_s']:.1f} episodes/s); run dir {run_dir}")
     return float(summary["success_auc"])
@@ -49,6 +53,11 @@ def _resume_run_dir(argv: list[str]) -> list[str]:
     (``<run dir>/resumes/<date>``) instead of a new, nearly empty folder under outputs/."""
     resume = [a.split("=", 1)[1] for a in argv if a.startswith("resume=")]
     if resume and resume[-1] not in ("", "null") and not any(a.startswith("hydra.run.dir=") for a in argv):
+        if not os.path.isfile(os.path.join(resume[-1], "checkpoints", "last.pt")):
+            # fail before Hydra creates any directory (it would make <path>/resumes/... otherwise)
+            print(f"error: resume={resume[-1]!r}: not a run directory with config.yaml and checkpoints/last.pt",
+                  file=sys.stderr)
+            raise SystemExit(2)
         argv = [*argv, f"hydra.run.dir={resume[-1]}/resumes/${{now:%Y-%m-%d_%H-%M-%S}}"]
     return argv
 

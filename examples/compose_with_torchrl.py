@@ -67,7 +67,8 @@ def lrgp_collector(episodes: int, seed: int = 0) -> dict:
         for _ in range(5 * stats.shape[0]):
             low.update(low_rb.sample()) if len(low_rb) >= 128 else None
             high.update(high_rb.sample()) if len(high_rb) >= 128 else None
-    return {"episodes": len(successes), "train_success_last_100": sum(successes[-100:]) / 100,
+    last = successes[-100:]
+    return {"episodes": len(successes), "train_success_last_100": sum(last) / max(len(last), 1),
             "low_buffer": len(low_rb), "high_buffer": len(high_rb)}
 
 

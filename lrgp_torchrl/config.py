@@ -19,6 +19,8 @@ ALGORITHMS = ("lrgp", "ddqn", "ddqn_her", "sac", "sac_her")
 AGENTS = ("ddqn", "sac", "td3", "ddpg")
 DISCRETE_ACTION_AGENTS = ("ddqn",)
 CONTINUOUS_ACTION_AGENTS = ("sac", "td3", "ddpg")
+#: the choices of the agent.low config group (conf/agent.low/)
+LOW_AGENT_CHOICES = ("ddqn", "sac")
 
 
 class ConfigError(ValueError):
@@ -215,6 +217,12 @@ def validate(cfg) -> None:
         _positive("env.max_steps", cfg.env.max_steps)
     if not (cfg.device == "cpu" or str(cfg.device).startswith("cuda")):
         _fail("device", f"must be 'cpu' or 'cuda[:N]', got {cfg.device!r}")
+    if str(cfg.device).startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            _fail("device", f"{cfg.device!r}, but this torch build or machine has no CUDA device "
+                            f"(torch {torch.__version__}); use device=cpu")
     _positive("threads", cfg.threads)
     _positive("train.episodes", cfg.train.episodes)
     _positive("train.num_envs", cfg.train.num_envs)
@@ -223,6 +231,12 @@ def validate(cfg) -> None:
     _positive("eval.every", cfg.eval.every, allow_zero=True)
     _positive("eval.episodes", cfg.eval.episodes)
     _choice("logger.backend", cfg.logger.backend, ("csv", "tensorboard", "wandb", "none"))
+    if cfg.logger.backend in ("tensorboard", "wandb"):
+        import importlib.util
+
+        if importlib.util.find_spec(cfg.logger.backend) is None:
+            _fail("logger.backend", f"{cfg.logger.backend!r} is not installed: pip install -e "
+                                    f"'.[{cfg.logger.backend}]', or use logger=csv")
     ex = cfg.exploration
     _choice("exploration.schedule", ex.schedule, ("exponential", "linear"))
     for k in ("start", "end"):
@@ -230,6 +244,13 @@ def validate(cfg) -> None:
             _fail(f"exploration.{k}", f"must be in [0, 1], got {getattr(ex, k)}")
     if not 0.0 < ex.decay <= 1.0:
         _fail("exploration.decay", f"must be in (0, 1], got {ex.decay}")
+    if ex.schedule == "linear":
+        from .modules.exploration import EpsilonSchedule
+
+        try:
+            EpsilonSchedule("linear", points=[tuple(p) for p in ex.points])
+        except (TypeError, ValueError) as err:
+            _fail("exploration.points", str(err))
     for level in ("high", "low"):
         a = cfg.agent[level]
         p = f"agent.{level}"
@@ -242,11 +263,17 @@ def validate(cfg) -> None:
         _positive(f"{p}.buffer_size", a.buffer_size)
         _positive(f"{p}.batch_size", a.batch_size)
         _positive(f"{p}.updates_per_episode", a.updates_per_episode, allow_zero=True)
+        if a.algorithm == "sac":
+            _positive(f"{p}.alpha", a.alpha)  # SAC keeps log(alpha)
         if not a.hidden or any((not isinstance(h, int)) or h < 1 for h in a.hidden):
             _fail(f"{p}.hidden", f"must be a non-empty list of positive ints, got {list(a.hidden)}")
     h = cfg.her
     _choice("her.strategy", h.strategy, ("future", "final", "episode"))
     _positive("her.n_relabel", h.n_relabel)
+    if cfg.algorithm != "lrgp" and bool(h.enabled) != cfg.algorithm.endswith("_her"):
+        flat = cfg.algorithm.removesuffix("_her")
+        _fail("her.enabled", f"{h.enabled} contradicts algorithm={cfg.algorithm!r}; choose the baseline with "
+                             f"algo={flat} or algo={flat}_her (not by overriding 'algorithm' or 'her.enabled')")
     if cfg.algorithm == "lrgp":
         lr = cfg.lrgp
         _positive("lrgp.low_horizon", lr.low_horizon)
@@ -258,6 +285,9 @@ def validate(cfg) -> None:
 
         _choice("lrgp.test_retry", lr.test_retry, TEST_RETRY_RULES)
         _positive("lrgp.reachability_capacity", lr.reachability_capacity)
+        if lr.penalty is not None and lr.penalty >= 0:
+            _fail("lrgp.penalty", f"is the (negative) reward of a penalised proposal, got {lr.penalty}; "
+                                  f"null gives the thesis's -(Hh + 1)")
 
 
 def check_agents_fit_env(cfg, env) -> None:
@@ -275,9 +305,9 @@ def check_agents_fit_env(cfg, env) -> None:
     ok = DISCRETE_ACTION_AGENTS if discrete_actions else CONTINUOUS_ACTION_AGENTS
     if low not in ok:
         kind = "discrete" if discrete_actions else "continuous"
-        alt = ([a for a in ALGORITHMS if a != "lrgp" and a.removesuffix("_her") in ok] if cfg.algorithm != "lrgp"
-               else list(ok))
-        _fail(key, f"{what} cannot act in {cfg.env.name}'s {kind} action space; use one of {alt}")
+        alt = ([f"algo={a}" for a in ALGORITHMS if a != "lrgp" and a.removesuffix("_her") in ok] if cfg.algorithm != "lrgp"
+               else [f"agent.low={a}" for a in LOW_AGENT_CHOICES if a in ok])
+        _fail(key, f"{what} cannot act in {cfg.env.name}'s {kind} action space; use {' or '.join(alt)}")
     if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not env.goal_space.discrete:
         _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {cfg.env.name}'s goal space is continuous")
 
@@ -307,6 +337,11 @@ def validate_all(cfg, choices: dict | None = None) -> None:
     env.close(raise_if_closed=False)
 
 
+#: the keys a resume may override: how long, how often to evaluate / checkpoint / report, threads
+RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.progress", "train.log_every",
+                      "eval.every", "threads", "logger.kwargs")
+
+
 def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     """The config and run directory of this invocation. Without ``resume``: ``cfg`` and Hydra's
     output dir. With ``resume=<run dir>``: the saved config of that run, with this command's
@@ -329,6 +364,9 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
             continue
         if key in ("env", "algo", "logger", "agent.high", "agent.low"):
             _fail(key, f"a resumed run keeps its config groups; '{o}' cannot change them")
+        if not any(key == k or key.startswith(k + ".") for k in RESUME_OVERRIDABLE):
+            _fail(key, f"a resumed run keeps the settings it was trained with (its checkpoint holds their "
+                       f"state); a resume may change only {', '.join(RESUME_OVERRIDABLE)}")
         keep.append(o.lstrip("+"))
     merged = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved), OmegaConf.from_dotlist(keep))
     merged.resume = str(run_dir)

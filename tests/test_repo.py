@@ -31,7 +31,7 @@ def test_readme_python_example_runs():
     """The README's code example, with a smaller budget."""
     readme = (ROOT / "README.md").read_text()
     code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[0]
-    small = code.replace("total_frames=100_000", "total_frames=1024").replace("500_000", "5000")
+    small = code.replace("total_frames=102_400", "total_frames=1024").replace("500_000", "5000")
     assert small != code
     scope: dict = {}
     exec(compile(small, "README.md", "exec"), scope)

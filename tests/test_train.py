@@ -2,7 +2,7 @@
 
 Every algorithm (lrgp, ddqn, ddqn_her, sac, sac_her) and every agent choice of both levels
 (agent.high = sac, td3, ddpg, ddqn; agent.low = ddqn on grids, sac on Pendulum) writes the files of
-design.md ("A training run writes"); a 2x2 multirun writes one run directory per job; a resumed run
+docs/design.md ("A training run writes"); a 2x2 multirun writes one run directory per job; a resumed run
 gives the same evaluations as an uninterrupted one; and a bad config fails before any training,
 with a non-zero exit code and a message naming the key. Whether a run *learns* is tested elsewhere.
 """
@@ -21,14 +21,14 @@ from omegaconf import OmegaConf
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: design.md, "A training run writes": the columns of eval.csv, in this order
+#: docs/design.md, "A training run writes": the columns of eval.csv, in this order
 EVAL_COLUMNS = ["episode", "env_steps", "success_rate", "subgoals_mean", "subgoals_success_mean",
                 "steps_success_mean", "max_proposals_rate", "low_success_rate", "high_buffer", "low_buffer",
                 "reachable_size", "allowed_size", "wall_time_s"]
 #: columns that do not apply to a flat baseline (empty there)
 HIERARCHY_COLUMNS = ["subgoals_mean", "subgoals_success_mean", "max_proposals_rate", "low_success_rate",
                      "high_buffer", "reachable_size", "allowed_size"]
-#: design.md: summary.json holds the final evaluation's metrics under the same names, and these
+#: docs/design.md: summary.json holds the final evaluation's metrics under the same names, and these
 SUMMARY_TOTALS = ["episodes", "env_steps", "wall_time_s", "episodes_per_s"]
 
 #: tiny networks and buffers, no logger, no progress output
@@ -106,6 +106,9 @@ def check_run_files(run_dir: Path, *, episodes: int, every: int, algorithm: str,
     assert summary["episodes_per_s"] == pytest.approx(episodes / summary["wall_time_s"], rel=1e-6)
     if not hierarchical:
         assert all(summary[c] is None for c in HIERARCHY_COLUMNS)
+
+    log = (run_dir / "train.log").read_text().splitlines()
+    assert "started" in log[0] and f"episode {episodes}/{episodes}" in log[-2] and "done: " in log[-1]
 
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
     assert ckpt["episode"] == episodes
@@ -231,6 +234,10 @@ def test_resume_flat_baseline_mid_episode(tmp_path):
     timing = ("wall_time_s", "episodes_per_s")
     again = json.loads((b / "summary.json").read_text())
     assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in summary.items() if k not in timing}
+    # fewer episodes than the run has done: an error naming the key, nothing written
+    res = run_train(f"resume={b}", "train.episodes=50", run_dir=tmp_path / "resume_fewer")
+    assert res.returncode == 2 and "train.episodes" in res.stderr
+    assert _rows_but_wall_time(b) == rows
 
 
 def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
@@ -268,6 +275,12 @@ BAD = {
     "wrong_type": (["train.episodes=abc"], "train.episodes"),
     "unknown_env": (["env.name=nope"], "env.name"),
     "invalid_size": (["env.size=1"], "env.size"),
+    "sac_alpha_zero": (["agent.high.alpha=0"], "agent.high.alpha"),
+    "bad_linear_points": (["exploration.schedule=linear", "exploration.points=[[0,1],[10]]"], "exploration.points"),
+    "positive_penalty": (["lrgp.penalty=5"], "lrgp.penalty"),
+    "algorithm_without_algo_group": (["algorithm=ddqn"], "her.enabled"),
+    **({} if torch.cuda.is_available() else {"cuda_without_cuda": (["device=cuda"], "device")}),
+    **({} if __import__("importlib").util.find_spec("wandb") else {"wandb_not_installed": (["logger=wandb"], "logger.backend")}),
 }
 
 
@@ -275,7 +288,8 @@ BAD = {
 def test_bad_config_fails_before_training(tmp_path, name):
     overrides, key = BAD[name]
     run_dir = tmp_path / "run"
-    res = run_train(*overrides, "train.episodes=5", "eval.episodes=5", "logger=none", "train.progress=none",
+    logger = [] if any(o.startswith("logger") for o in overrides) else ["logger=none"]
+    res = run_train(*overrides, "train.episodes=5", "eval.episodes=5", *logger, "train.progress=none",
                     run_dir=run_dir, timeout=60)
     assert res.returncode != 0
     assert key in res.stderr, res.stderr
@@ -290,13 +304,38 @@ def test_resume_rejects_a_missing_run_dir(tmp_path):
     assert "resume" in res.stderr
 
 
-def test_resume_keeps_hydra_files_inside_the_resumed_run():
+def test_resume_keeps_hydra_files_inside_the_resumed_run(tmp_path, capsys):
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("train_script", REPO / "train.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    argv = mod._resume_run_dir(["resume=runs/a", "train.episodes=9"])
-    assert argv[-1].startswith("hydra.run.dir=runs/a/resumes/")
-    assert mod._resume_run_dir(["resume=runs/a", "hydra.run.dir=x"]) == ["resume=runs/a", "hydra.run.dir=x"]
+    run = tmp_path / "a"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").write_bytes(b"")
+    argv = mod._resume_run_dir([f"resume={run}", "train.episodes=9"])
+    assert argv[-1].startswith(f"hydra.run.dir={run}/resumes/")
+    assert mod._resume_run_dir([f"resume={run}", "hydra.run.dir=x"]) == [f"resume={run}", "hydra.run.dir=x"]
     assert mod._resume_run_dir(["seed=1"]) == ["seed=1"]
+    # a path that is not a run fails before Hydra would create <path>/resumes/...
+    with pytest.raises(SystemExit):
+        mod._resume_run_dir([f"resume={tmp_path / 'nope'}"])
+    assert "not a run directory" in capsys.readouterr().err
+    assert not (tmp_path / "nope").exists()
+
+
+def test_resume_rejects_overrides_of_what_the_run_was_trained_with(tmp_path):
+    """A resume may extend a run (train.episodes, eval.every, ...), not change what its checkpoint
+    holds (seed, sizes, networks): those fail before anything is loaded, naming the key."""
+    from lrgp_torchrl.config import ConfigError, resolve_resume
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").write_bytes(b"")
+    (run / "config.yaml").write_text("algorithm: lrgp\nseed: 0\n")
+    cfg = OmegaConf.create({"resume": str(run)})
+    merged, run_dir = resolve_resume(cfg, "ignored", ["train.episodes=99", "eval.every=10", "threads=2"])
+    assert merged.train.episodes == 99 and merged.eval.every == 10 and run_dir == str(run)
+    for override in ("seed=3", "env.size=9", "eval.episodes=20", "train.num_envs=2", "agent.low.hidden=[64]"):
+        with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
+            resolve_resume(cfg, "ignored", [override])

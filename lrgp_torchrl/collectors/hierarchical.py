@@ -1,4 +1,4 @@
-"""The hierarchical collector of LRGP (thesis Algorithm 4.1; design.md, "Data flow").
+"""The hierarchical collector of LRGP (thesis Algorithm 4.1; docs/design.md, "Data flow").
 
 B episodes run in parallel on one batched goal env. Each tick, vectorised over the B envs:
 

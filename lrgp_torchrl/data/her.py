@@ -397,7 +397,7 @@ class HindsightExperienceReplay:
 
 
 class HERTransform(Transform):
-    """HER as a write-side replay-buffer transform (design.md: "ReplayBuffers with HER").
+    """HER as a write-side replay-buffer transform (docs/design.md: "ReplayBuffers with HER").
 
     ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HERTransform(env.goal_achieved,
     batch_size=env.batch_size, max_episode_steps=env.max_episode_steps))`` fed with stock

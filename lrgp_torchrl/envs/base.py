@@ -1,4 +1,4 @@
-"""The goal-environment contract (design.md, "Contracts"; thesis Section 2.3).
+"""The goal-environment contract (docs/design.md, "Contracts"; thesis Section 2.3).
 
 Every goal env of this package is a batched TorchRL :class:`~torchrl.envs.EnvBase` whose
 tensordicts carry ``observation`` (the state), ``achieved_goal`` (sgm of the state) and

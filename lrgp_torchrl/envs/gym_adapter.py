@@ -1,4 +1,4 @@
-"""Third-party gymnasium goal envs as :class:`~lrgp_torchrl.envs.base.GoalEnv` (design.md,
+"""Third-party gymnasium goal envs as :class:`~lrgp_torchrl.envs.base.GoalEnv` (docs/design.md,
 "Contracts"; thesis Section 2.3, goal-conditioned UMDPs).
 
 :class:`GymGoalEnv` is a thin batched EnvBase over a gymnasium env whose observations are a

@@ -269,12 +269,20 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
         learner.updates = ckpt.get("updates", 0)
         # the last evaluation: a resumed run that had already finished does not evaluate again
         last_eval = ckpt.get("last_eval", {})
+    if episode > int(cfg.train.episodes):
+        from ..config import ConfigError
+
+        raise ConfigError(f"config error at 'train.episodes': {cfg.train.episodes}, but the resumed run has "
+                          f"already trained {episode} episodes")
     OmegaConf.save(cfg, run_dir / "config.yaml")
     csv_file = EvalCSV(run_dir / "eval.csv", resume_episode=episode if ckpt is not None else None)
     logger = make_logger(cfg.logger.backend, run_dir, f"{cfg.algorithm}_{cfg.env.name}_seed{seed}",
                          cfg.logger.project, **dict(cfg.logger.kwargs))
     total = int(cfg.train.episodes)
-    progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode)
+    progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode,
+                        log_file=run_dir / "train.log")
+    progress.log(f"{'resumed at episode ' + str(episode) if ckpt is not None else 'started'}: {cfg.algorithm} "
+                 f"on {cfg.env.name}, seed {seed}, {total} episodes")
     t0 = time.perf_counter() - elapsed
     recent = []
 
@@ -338,9 +346,10 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     w = wall()
     auc = sum(s for _, s in curve) / len(curve) if curve else float("nan")
     # every eval.csv metric column, null where it does not apply (a flat baseline), so that all runs'
-    # summaries have the same keys (design.md, "A training run writes")
+    # summaries have the same keys (docs/design.md, "A training run writes")
     summary = {**{k: last_eval.get(k) for k in EVAL_COLUMNS if k not in ("episode", "wall_time_s", "env_steps")},
                "episodes": episode, "env_steps": learner.env_steps, "wall_time_s": w,
                "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc, "updates": learner.updates}
     write_summary(run_dir / "summary.json", summary)
+    progress.log(f"done: {episode} episodes, test success {summary['success_rate']:.3f}, {w:.1f} s")
     return summary

@@ -1,4 +1,4 @@
-"""Evaluation metrics (thesis Figure 5.8; design.md's ``eval.csv`` columns).
+"""Evaluation metrics (thesis Figure 5.8; docs/design.md's ``eval.csv`` columns).
 
 One home for turning test-episode statistics into the numbers every run writes, LRGP and flat
 baselines alike (columns that do not apply to a flat baseline stay empty).

@@ -1,4 +1,4 @@
-"""The files a training run writes into its run directory (design.md): ``eval.csv`` (one row
+"""The files a training run writes into its run directory (docs/design.md): ``eval.csv`` (one row
 per evaluation), ``summary.json`` (the final evaluation and the whole run's totals), and the
 torchrl logger's own output (csv, tensorboard or wandb) under ``logs/``."""
 from __future__ import annotations
@@ -73,6 +73,13 @@ def make_logger(backend: str, run_dir: str | os.PathLike, name: str, project: st
     from torchrl.record.loggers import get_logger
 
     log_dir = str(Path(run_dir) / "logs")
+    extra = {"wandb": ("wandb", "wandb"), "tensorboard": ("tensorboard", "tensorboard")}.get(backend)
+    if extra is not None:
+        import importlib.util
+
+        if importlib.util.find_spec(extra[0]) is None:
+            raise ImportError(f"logger={backend} needs the {extra[0]!r} package: pip install -e '.[{extra[1]}]' "
+                              f"(or logger=csv)")
     if backend == "wandb":
         kwargs.setdefault("project", project)
         kwargs.setdefault("offline", True)
