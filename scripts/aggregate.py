@@ -325,7 +325,7 @@ def read_reference(path):
 def plot_curves(groups, path=None, band: str = "minmax", reference=None, reference_label: str = "reference",
                 title: str | None = None, metrics=()):
     """Mean test success rate per group with its spread band, and an optional reference
-    ``(episode, success_rate)`` curve; one more panel, side by side, per name in ``metrics``
+    ``(episode, success_rate)`` curve; one more panel (three to a row) per name in ``metrics``
     (``eval.csv`` columns, e.g. ``subgoals_mean``); saved to ``path`` if given. Returns the figure."""
     import matplotlib
 
@@ -339,9 +339,13 @@ def plot_curves(groups, path=None, band: str = "minmax", reference=None, referen
         for g in groups:
             for r in g.runs:
                 _values(r, m)
-    fig, axes = plt.subplots(1, len(panels), figsize=(7 if len(panels) == 1 else 4.6 * len(panels), 4.2),
+    ncols = min(3, len(panels))
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(7 if len(panels) == 1 else 4.6 * ncols, 4.2 * nrows),
                              squeeze=False)
-    for ax, metric in zip(axes[0], panels):
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, metric in zip(axes.flat, panels):
         for g in groups:
             x, mean, lo, hi = curve(g, band, metric)
             (line,) = ax.plot(x, mean, label=f"{g.label} (n={len(g.runs)})")
