@@ -35,6 +35,7 @@ def main(cfg: DictConfig) -> float:
         validate_all(cfg, choices=None if cfg.resume else dict(hc.runtime.choices))
     except (ConfigError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
+        _discard_unused_run_dir(hc.runtime.output_dir)
         raise SystemExit(2)
     from lrgp_torchrl.training.loop import train
 
@@ -46,6 +47,22 @@ def main(cfg: DictConfig) -> float:
     print(f"done: {summary['episodes']} episodes, test success {summary['success_rate']:.3f}, "
           f"{summary['wall_time_s']:.1f} s ({summary['episodes_per_s']:.1f} episodes/s); run dir {run_dir}")
     return float(summary["success_auc"])
+
+
+def _discard_unused_run_dir(path: str) -> None:
+    """Remove the directory Hydra made for a run that failed its config check, if it holds
+    nothing but Hydra's own files (``.hydra/`` and an empty ``train.log``): a typo leaves no
+    clutter under outputs/."""
+    import shutil
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_dir():
+        return
+    names = {c.name for c in p.iterdir()}
+    log = p / "train.log"
+    if names <= {".hydra", "train.log"} and (not log.exists() or log.stat().st_size == 0):
+        shutil.rmtree(p, ignore_errors=True)
 
 
 def _resume_run_dir(argv: list[str]) -> list[str]:

@@ -296,6 +296,8 @@ def test_bad_config_fails_before_training(tmp_path, name):
     assert "Traceback" not in res.stderr, "a bad config should give a message, not a stack trace"
     for written in ("eval.csv", "summary.json", "checkpoints", "config.yaml"):
         assert not (run_dir / written).exists(), f"{written} was written: training started"
+    # Hydra's directory for the failed run is removed when it holds only Hydra's own files
+    assert not run_dir.exists() or {c.name for c in run_dir.iterdir()} - {".hydra", "train.log"}
 
 
 def test_resume_rejects_a_missing_run_dir(tmp_path):
