@@ -43,6 +43,23 @@ agg "$R"/lrgp_pendulum_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --group-b
 agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
     --out docs/results/pendulum10k.md --plot docs/img/pendulum10k.png \
     --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC+HER, 10,000 episodes (the thesis's budget), seed 0, B=16"
+# the thesis's preliminary studies (Section 5.2; lrgp_empty_s* is the SAC / Monte Carlo / Hl=4 row)
+agg "$R"/lrgp_empty_s{0,1,2} "$R"/high_{ddqn,td3,ddpg}_empty_s{0,1,2} --group-by agent.high.algorithm \
+    --out docs/results/high_learners.md --plot docs/img/high_learners.png \
+    --title "Thesis Figure 5.4: the high level's learner, Empty 15x15, 3 seeds, B=16"
+agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_retry_empty_s0 --group-by agent.high.algorithm,lrgp.test_retry \
+    --out docs/results/high_learners_retry.md --plot docs/img/high_learners_retry.png \
+    --title "TD3 / DDPG proposers, Empty 15x15, seed 0: the author's test rule vs retrying penalised proposals"
+agg "$R"/lrgp_empty_s{0,1,2} "$R"/bellman_empty_s{0,1,2} --group-by lrgp.estimator \
+    --out docs/results/estimators.md --plot docs/img/estimators.png \
+    --title "Thesis Figure 5.5: Monte Carlo vs Bellman estimation, Empty 15x15, 3 seeds, B=16"
+agg "$R"/lrgp_empty_s{0,1,2} "$R"/hl8_empty_s{0,1,2} --group-by env.low_horizon \
+    --out docs/results/low_horizon.md --plot docs/img/low_horizon.png \
+    --metrics subgoals_success_mean,high_buffer,low_success_rate,low_buffer,reachable_size \
+    --title "Thesis Figure 5.8: Hl = 4 vs 8, Empty 15x15, 3 seeds, B=16"
+agg "$R"/lrgp_fourrooms_s0 "$R"/novisited_fourrooms_s0 --group-by env.visited_goals \
+    --out docs/results/visited_goals.md --plot docs/img/visited_goals.png \
+    --title "Thesis Figure 5.7: the visited-goal history on and off, FourRooms 15x15, seed 0, B=16"
 # keep the measured runs' small files next to the docs (unless the tables were made from them)
 [ "$(realpath "$R")" = "$(realpath docs/results/runs)" ] && exit 0
 for d in "$R"/*/; do

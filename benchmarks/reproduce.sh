@@ -53,6 +53,10 @@ jobs() {
     echo "hl8_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s env.low_horizon=8"
   done
   echo "novisited_fourrooms_s0 env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 env.visited_goals=false"
+  # deterministic proposers with test-time retries of every penalised proposal (trains as high_*_s0)
+  for h in td3 ddpg; do
+    echo "high_${h}_retry_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=$h lrgp.test_retry=penalised"
+  done
 }
 run_one() {
   name=$1; shift

@@ -184,8 +184,8 @@ def register_configs() -> None:
 
     cs = ConfigStore.instance()
     cs.store(name="config_schema", node=Config)
-    cs.store(group="agent.high", name="agent_schema", node=AgentConfig, package="agent.high")
-    cs.store(group="agent.low", name="agent_schema", node=AgentConfig, package="agent.low")
+    # agent.high and agent.low are AgentConfig nodes of Config: the group files merge into them, so
+    # their keys and types are checked without a schema entry of their own in the groups
 
 
 def _fail(key: str, msg: str):

@@ -144,9 +144,12 @@ RUNS = {
 def test_run_writes_files(tmp_path, name):
     overrides, algorithm, high, low = RUNS[name]
     run_dir = tmp_path / "run"
-    res = run_train(*overrides, *TINY, run_dir=run_dir)
+    # the csv logger on: every algorithm's losses get logged (TD3 also returns per-sample values)
+    res = run_train(*overrides, *TINY, "logger=csv", "train.log_every=5", run_dir=run_dir)
     assert_ok(res)
     check_run_files(run_dir, episodes=20, every=10, algorithm=algorithm, high=high, low=low)
+    (train_logs,) = (run_dir / "logs").glob("*/scalars/train")
+    assert (train_logs / "success_rate.csv").is_file() and any(train_logs.rglob("loss*.csv"))
 
 
 def test_readme_command(tmp_path):

@@ -1,6 +1,4 @@
 # DDPG goal proposer (thesis Section 5.2)
-defaults:
-  - agent_schema
 algorithm: ddpg
 gamma: 1.0  # the high hierarchy's gamma (Section 4.3.2), whatever the env's; only the Bellman estimator reads it
 tau: 0.005

@@ -1,6 +1,4 @@
 # SAC goal proposer (thesis Table A.2; continuous proposals floored into cells on grids)
-defaults:
-  - agent_schema
 algorithm: sac
 gamma: 1.0  # the high hierarchy's gamma (Section 4.3.2), whatever the env's; only the Bellman estimator reads it
 tau: 0.005

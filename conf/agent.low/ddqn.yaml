@@ -1,6 +1,4 @@
 # DDQN low agent / flat agent (thesis Table A.1), epsilon-greedy with the exploration schedule
-defaults:
-  - agent_schema
 algorithm: ddqn
 gamma: ${env.gamma}
 tau: 0.005

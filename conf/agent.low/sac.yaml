@@ -1,6 +1,4 @@
 # SAC low agent / flat agent for continuous actions (thesis Table A.4)
-defaults:
-  - agent_schema
 algorithm: sac
 gamma: ${env.gamma}
 tau: 0.005

@@ -282,6 +282,10 @@ class HierarchicalCollector(BaseCollector):
         s["run_obs"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_obs, s["run_obs"][self._rows, idx])
         s["run_ag"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_ag, s["run_ag"][self._rows, idx])
         run_end = acting & (reached | limit | env_terminated | env_truncated)
+        # a run "moved" if its end state's goal differs from its start's. Runs that did not (on MiniGrid,
+        # turns only) are not kept as endpoints, unlike the author's code, which keeps any change of
+        # the full state: such an endpoint would teach the high level that proposing its own cell
+        # costs one run, where the collector penalises that proposal as already achieved
         moved = ~self.goal_achieved(s["run_ag"][:, 0], next_ag)
         stuck = torch.zeros_like(run_end)
         if bool(run_end.any()):

@@ -331,7 +331,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
             if logger is not None and _due(prev, episode, cfg.train.log_every):
                 logger.log_scalar("train/success_rate", sum(recent) / len(recent), step=episode)
                 for k, v in losses.items():
-                    logger.log_scalar(f"train/{k}", float(v), step=episode)
+                    if v.numel() == 1:  # some losses also return per-sample values (TD3's pred/target values)
+                        logger.log_scalar(f"train/{k}", float(v), step=episode)
             progress.update(episode, train_success=sum(recent) / len(recent),
                             test_success=last_eval.get("success_rate", float("nan")))
             if _due(prev, episode, cfg.train.checkpoint_every):
