@@ -47,12 +47,13 @@ agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/high_{ddqn,td3,ddpg}_empty_s{0,1,2} --group-by agent.high.algorithm \
     --out docs/results/high_learners.md --plot docs/img/high_learners.png \
     --title "Thesis Figure 5.4: the high level's learner, Empty 15x15, 3 seeds, B=16"
-agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_retry_empty_s0 --group-by agent.high.algorithm,lrgp.test_retry \
+agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_retry_empty_s0 "$R"/high_td3_retry_noise03_empty_s0 \
+    --group-by agent.high.algorithm,lrgp.test_retry,agent.high.kwargs.exploration_noise \
     --out docs/results/high_learners_retry.md --plot docs/img/high_learners_retry.png \
-    --title "TD3 / DDPG proposers, Empty 15x15, seed 0: the author's test rule vs retrying penalised proposals"
-agg "$R"/lrgp_empty_s{0,1,2} "$R"/bellman_empty_s{0,1,2} --group-by lrgp.estimator \
+    --title "TD3 / DDPG proposers, Empty 15x15, seed 0: test rule and exploration noise"
+agg "$R"/lrgp_empty_s{0,1,2} "$R"/bellman_empty_s{0,1,2} "$R"/bellman_alpha005_empty_s0 --group-by lrgp.estimator,agent.high.alpha \
     --out docs/results/estimators.md --plot docs/img/estimators.png \
-    --title "Thesis Figure 5.5: Monte Carlo vs Bellman estimation, Empty 15x15, 3 seeds, B=16"
+    --title "Thesis Figure 5.5: Monte Carlo vs Bellman estimation, Empty 15x15, B=16"
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/hl8_empty_s{0,1,2} --group-by env.low_horizon \
     --out docs/results/low_horizon.md --plot docs/img/low_horizon.png \
     --metrics subgoals_success_mean,high_buffer,low_success_rate,low_buffer,reachable_size \

@@ -53,10 +53,15 @@ jobs() {
     echo "hl8_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s env.low_horizon=8"
   done
   echo "novisited_fourrooms_s0 env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 env.visited_goals=false"
+  # Bellman estimation with a smaller SAC entropy weight for the high level (its soft values add
+  # alpha * entropy, about 4.4 nats here, per bootstrapped proposal)
+  echo "bellman_alpha005_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 lrgp.estimator=bellman agent.high.alpha=0.05"
   # deterministic proposers with test-time retries of every penalised proposal (trains as high_*_s0)
   for h in td3 ddpg; do
     echo "high_${h}_retry_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=$h lrgp.test_retry=penalised"
   done
+  # ... and with 3x the exploration noise (0.3 of the half-width: about 2.2 cells on 15x15)
+  echo "high_td3_retry_noise03_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=td3 lrgp.test_retry=penalised +agent.high.kwargs.exploration_noise=0.3"
 }
 run_one() {
   name=$1; shift

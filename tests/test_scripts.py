@@ -480,3 +480,19 @@ def test_submitit_preset_keys_are_the_plugins():
     assert la.partition == "gpu"
     assert la.timeout_min == raw["timeout_min"] and la.cpus_per_task == raw["cpus_per_task"]
     assert "mem_per_cpu" not in raw and la.mem_per_cpu is None  # the schema fills in what the file leaves out
+
+
+# --- benchmark probes -----------------------------------------------------------------------------
+def test_high_level_probe_and_pendulum_random(runs):
+    """benchmarks/high_level_probe.py reads a run's final checkpoint (shares of penalised greedy
+    first proposals, SAC's log-probability); benchmarks/pendulum_random.py runs random torques."""
+    probe = subprocess.run([sys.executable, "benchmarks/high_level_probe.py", str(runs["lrgp0"]), "--episodes", "8",
+                            "--samples", "64"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    out = _check(probe, "high_level_probe.py")
+    assert "penalised in all:" in out and "mean log-probability" in out
+    flat = subprocess.run([sys.executable, "benchmarks/high_level_probe.py", str(runs["flat"])], cwd=ROOT, env=_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert flat.returncode != 0 and "flat baseline" in flat.stderr
+    rand = subprocess.run([sys.executable, "benchmarks/pendulum_random.py", "--episodes", "64", "--steps", "50"],
+                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    assert "reached the goal: 0.0000" in _check(rand, "pendulum_random.py")
