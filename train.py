@@ -43,6 +43,8 @@ def main(cfg: DictConfig) -> float:
         summary = train(cfg, run_dir)
     except ConfigError as err:  # e.g. a resume asking for fewer episodes than the run has done
         print(f"error: {err}", file=sys.stderr)
+        if run_dir != hc.runtime.output_dir:  # a resume: its own Hydra folder, <run>/resumes/<date>
+            _discard_unused_run_dir(hc.runtime.output_dir)
         raise SystemExit(2)
     print(f"done: {summary['episodes']} episodes, test success {summary['success_rate']:.3f}, "
           f"{summary['wall_time_s']:.1f} s ({summary['episodes_per_s']:.1f} episodes/s); run dir {run_dir}")

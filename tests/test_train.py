@@ -240,6 +240,7 @@ def test_resume_flat_baseline_mid_episode(tmp_path):
     # fewer episodes than the run has done: an error naming the key, nothing written
     res = run_train(f"resume={b}", "train.episodes=50", run_dir=tmp_path / "resume_fewer")
     assert res.returncode == 2 and "train.episodes" in res.stderr
+    assert not (tmp_path / "resume_fewer").exists()  # the invocation's own Hydra folder is removed
     assert _rows_but_wall_time(b) == rows
 
 
