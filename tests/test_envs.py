@@ -396,3 +396,13 @@ def test_step_next_equals_step(name, batch):
             tds = [via_step.clone(), direct.clone()]
     with pytest.raises(KeyError, match="action"):
         envs[1].step_next(tds[1].exclude("action"))
+
+
+def test_make_env_takes_an_int_batch_size_and_the_package_exports_every_env():
+    import lrgp_torchrl.envs as envs
+
+    assert make_env("minigrid_empty", batch_size=3, size=5).batch_size == torch.Size([3])
+    assert envs.make_gym_goal_env is make_gym_goal_env and envs.GymGoalEnv is GymGoalEnv
+    assert isinstance(make_env("pendulum", batch_size=2), envs.GoalPendulumEnv)
+    with pytest.raises(AttributeError):
+        envs.no_such_env

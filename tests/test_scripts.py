@@ -150,6 +150,9 @@ def test_evaluate_missing_run_dir_errors_cleanly(tmp_path):
 
 
 def test_evaluate_other_errors(runs, tmp_path, capsys):
+    # an output file in a missing directory fails before any test episode runs
+    assert evaluate.main([str(runs["lrgp0"]), "--gif", str(tmp_path / "no" / "x.gif")]) == 2
+    assert "--gif" in capsys.readouterr().err
     no_ckpt = tmp_path / "no_ckpt"
     no_ckpt.mkdir()
     shutil.copy(runs["lrgp0"] / "config.yaml", no_ckpt / "config.yaml")
