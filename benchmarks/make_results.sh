@@ -51,7 +51,7 @@ agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_retry_empty_s0 "$R"/high_
     --group-by agent.high.algorithm,lrgp.test_retry,agent.high.kwargs.exploration_noise \
     --out docs/results/high_learners_retry.md --plot docs/img/high_learners_retry.png \
     --title "TD3 / DDPG proposers, Empty 15x15, seed 0: test rule and exploration noise"
-agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_norunpairs_empty_s0 "$R"/lrgp_empty_s0 \
+agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_norunpairs_empty_s{0,1} "$R"/lrgp_empty_s0 \
     --group-by agent.high.algorithm,lrgp.one_run_pairs --out docs/results/high_learners_runpairs.md \
     --plot docs/img/high_learners_runpairs.png --title "Proposers with and without the one-run pairs, Empty 15x15, seed 0"
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/bellman_empty_s{0,1,2} "$R"/bellman_alpha005_empty_s0 --group-by lrgp.estimator,agent.high.alpha \

@@ -61,8 +61,10 @@ jobs() {
     echo "high_${h}_retry_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=$h lrgp.test_retry=penalised"
   done
   # ... without the one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1), -1), as the author's code has it
-  for h in td3 ddpg; do
-    echo "high_${h}_norunpairs_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=$h lrgp.one_run_pairs=false"
+  for s in 0 1; do
+    for h in td3 ddpg; do
+      echo "high_${h}_norunpairs_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s agent.high=$h lrgp.one_run_pairs=false"
+    done
   done
   # ... and with 3x the exploration noise (0.3 of the half-width: about 2.2 cells on 15x15)
   echo "high_td3_retry_noise03_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=td3 lrgp.test_retry=penalised +agent.high.kwargs.exploration_noise=0.3"

@@ -1,6 +1,6 @@
 # DDPG goal proposer (thesis Section 5.2)
 # With this deterministic proposer also set lrgp.one_run_pairs=false: the thesis's one-run pairs lead it to
-# propose the goal itself (Empty 15x15, seed 0: 0.26-0.28 with them, 0.98-1.00 without; docs/results.md)
+# propose the goal itself (Empty 15x15: AUC 0.30-0.36 with them, 0.84-0.88 without; docs/results.md)
 algorithm: ddpg
 gamma: 1.0  # the high hierarchy's gamma (Section 4.3.2), whatever the env's; only the Bellman estimator reads it
 tau: 0.005
