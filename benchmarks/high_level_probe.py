@@ -30,7 +30,6 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=50, help="test start states (default 50)")
     p.add_argument("--samples", type=int, default=2048, help="high-level transitions for the log-probability")
     args = p.parse_args(argv)
-    sys.path.insert(0, ROOT)
     from evaluate import load_learner
 
     from lrgp_torchrl.training.checkpoint import load_checkpoint

@@ -231,12 +231,11 @@ def validate(cfg) -> None:
     _positive("eval.every", cfg.eval.every, allow_zero=True)
     _positive("eval.episodes", cfg.eval.episodes)
     _choice("logger.backend", cfg.logger.backend, ("csv", "tensorboard", "wandb", "none"))
-    if cfg.logger.backend in ("tensorboard", "wandb"):
-        import importlib.util
+    from .training.run_files import missing_logger_package
 
-        if importlib.util.find_spec(cfg.logger.backend) is None:
-            _fail("logger.backend", f"{cfg.logger.backend!r} is not installed: pip install -e "
-                                    f"'.[{cfg.logger.backend}]', or use logger=csv")
+    missing = missing_logger_package(cfg.logger.backend)
+    if missing is not None:
+        _fail("logger.backend", missing)
     ex = cfg.exploration
     _choice("exploration.schedule", ex.schedule, ("exponential", "linear"))
     for k in ("start", "end"):

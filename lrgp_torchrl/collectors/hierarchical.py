@@ -208,8 +208,9 @@ class HierarchicalCollector(BaseCollector):
                 continue
             goal = self.high.propose(TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1]),
                                      explore=self.train)
-            if not bool(torch.isfinite(goal[ask]).all()):  # NaN would pass every penalty check unseen
-                bad_goals = goal[ask][~torch.isfinite(goal[ask]).all(-1)][:3].tolist()
+            non_finite = ask & ~torch.isfinite(goal).all(-1)
+            if bool(non_finite.any()):  # NaN would pass every penalty check unseen
+                bad_goals = goal[non_finite][:3].tolist()
                 raise RuntimeError(f"the high level proposed a non-finite goal (e.g. {bad_goals}): its network "
                                    "or the observation it was given holds NaN or inf")
             if not self.train:

@@ -66,6 +66,18 @@ def write_summary(path: str | os.PathLike, summary: dict) -> None:
     os.replace(tmp, path)
 
 
+def missing_logger_package(backend: str) -> str | None:
+    """What to install for a logger backend whose package (tensorboard, wandb: optional extras of
+    the same name) is missing; None if nothing is."""
+    if backend not in ("tensorboard", "wandb"):
+        return None
+    import importlib.util
+
+    if importlib.util.find_spec(backend) is not None:
+        return None
+    return f"{backend!r} is not installed: pip install -e '.[{backend}]', or use logger=csv"
+
+
 def make_logger(backend: str, run_dir: str | os.PathLike, name: str, project: str = "lrgp_torchrl", **kwargs):
     """A torchrl logger (``torchrl.record.loggers``) writing under ``<run_dir>/logs``; None for "none"."""
     if backend == "none":
@@ -73,13 +85,9 @@ def make_logger(backend: str, run_dir: str | os.PathLike, name: str, project: st
     from torchrl.record.loggers import get_logger
 
     log_dir = str(Path(run_dir) / "logs")
-    extra = {"wandb": ("wandb", "wandb"), "tensorboard": ("tensorboard", "tensorboard")}.get(backend)
-    if extra is not None:
-        import importlib.util
-
-        if importlib.util.find_spec(extra[0]) is None:
-            raise ImportError(f"logger={backend} needs the {extra[0]!r} package: pip install -e '.[{extra[1]}]' "
-                              f"(or logger=csv)")
+    missing = missing_logger_package(backend)
+    if missing is not None:
+        raise ImportError(missing)
     if backend == "wandb":
         kwargs.setdefault("project", project)
         kwargs.setdefault("offline", True)
