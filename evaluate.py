@@ -165,29 +165,34 @@ def _lrgp_episodes(collector, record: bool):
     return collector.rollout_episodes(on_tick=draw if record else None), frames
 
 
-def run_test_episodes(learner, record: bool = False) -> tuple[dict, list]:
-    """One deterministic test episode in each env of the learner's evaluation env; returns the
-    metrics (:func:`~lrgp_torchrl.training.metrics.episode_metrics`) and, with ``record``, the
-    frames of episode 0 (uint8 ``[H, W, 3]`` arrays)."""
+def run_test_episodes(learner, record: bool = False, stochastic: bool = False) -> tuple[dict, list]:
+    """One deterministic test episode in each env of the learner's evaluation env (with
+    ``stochastic``, flat agents only: the training policy's sampled actions); returns the metrics
+    (:func:`~lrgp_torchrl.training.metrics.episode_metrics`) and, with ``record``, the frames of
+    episode 0 (uint8 ``[H, W, 3]`` arrays)."""
     from lrgp_torchrl.training.loop import LRGPLearner, evaluate_flat
     from lrgp_torchrl.training.metrics import episode_metrics
 
     if isinstance(learner, LRGPLearner):
+        if stochastic:
+            raise EvaluationError("--stochastic applies to flat runs only (an LRGP test episode has no "
+                                  "single stochastic counterpart: proposals, reachability, visited goals)")
         stats, frames = _lrgp_episodes(learner.eval_collector, record)
     elif record:
         env = _RecordingEnv(learner.eval_env)
-        stats, frames = evaluate_flat(env, learner.low), env.frames
+        stats, frames = evaluate_flat(env, learner.low, explore=stochastic), env.frames
     else:
-        stats, frames = evaluate_flat(learner.eval_env, learner.low), []
+        stats, frames = evaluate_flat(learner.eval_env, learner.low, explore=stochastic), []
     return episode_metrics(stats), frames
 
 
 def evaluate_run(run_dir, episodes: int | None = None, seed: int | None = None, record: bool = False,
-                 device: str | None = None, test_retry: str | None = None) -> tuple[dict, list, dict]:
+                 device: str | None = None, test_retry: str | None = None,
+                 stochastic: bool = False) -> tuple[dict, list, dict]:
     """:func:`load_learner` then :func:`run_test_episodes`: ``(metrics, frames, info)``."""
     learner, cfg, info = load_learner(run_dir, episodes, seed, device, test_retry)
-    metrics, frames = run_test_episodes(learner, record=record)
-    info = {**info, "algorithm": str(cfg.algorithm), "env": str(cfg.env.name)}
+    metrics, frames = run_test_episodes(learner, record=record, stochastic=stochastic)
+    info = {**info, "algorithm": str(cfg.algorithm), "env": str(cfg.env.name), "stochastic": bool(stochastic)}
     return metrics, frames, info
 
 
@@ -218,6 +223,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--test-retry", default=None,
                    help="LRGP: which penalised proposals are retried with noise, 'not_allowed' or 'penalised' "
                         "(default: the run's lrgp.test_retry; checked like the config key)")
+    p.add_argument("--stochastic", action="store_true",
+                   help="flat runs: act with the training policy (sampled / epsilon-greedy actions) instead of "
+                        "the greedy one, a diagnostic (SB3's deterministic=False)")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the metrics as JSON")
     p.add_argument("--gif", metavar="PATH", default=None, help="record test episode 0 as an animated GIF")
     p.add_argument("--mp4", metavar="PATH", default=None, help="record test episode 0 as MP4 (imageio + ffmpeg)")
@@ -239,12 +247,14 @@ def main(argv=None) -> int:
         imageio = _check_video_writer() if args.mp4 else None
         record = bool(args.gif or args.mp4)
         metrics, frames, info = evaluate_run(args.run_dir, args.episodes, args.seed, record=record,
-                                             device=args.device, test_retry=args.test_retry)
+                                             device=args.device, test_retry=args.test_retry,
+                                             stochastic=args.stochastic)
     except EvaluationError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"run {args.run_dir}: {info['algorithm']} on {info['env']}, checkpoint at episode "
-          f"{info['checkpoint_episode']}; {info['test_episodes']} test episodes, seed {info['seed']}")
+          f"{info['checkpoint_episode']}; {info['test_episodes']} "
+          f"{'stochastic' if args.stochastic else 'deterministic'} test episodes, seed {info['seed']}")
     print(format_table(metrics))
     if args.json:
         clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}

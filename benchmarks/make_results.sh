@@ -37,6 +37,10 @@ agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
     --title "Simple MiniGrid Empty 15x15: LRGP vs DDQN vs DDQN+HER, 3 seeds each, B=16"
+agg "$R"/lrgp_fourrooms_s{0,1,2} "$R"/ddqn_fourrooms_s{0,1,2} "$R"/ddqnher_fourrooms_s{0,1,2} --group-by algorithm \
+    --out docs/results/fourrooms15_sota.md --plot docs/img/fourrooms15_sota.png \
+    --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
+    --title "Simple MiniGrid FourRooms 15x15: LRGP vs DDQN vs DDQN+HER, 3 seeds each, B=16"
 agg "$R"/lrgp_pendulum_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --group-by algorithm \
     --out docs/results/pendulum.md --plot docs/img/pendulum.png \
     --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC vs SAC+HER, 2,000 episodes, seed 0, B=16"
@@ -51,7 +55,7 @@ agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_retry_empty_s0 "$R"/high_
     --group-by agent.high.algorithm,lrgp.test_retry,agent.high.kwargs.exploration_noise \
     --out docs/results/high_learners_retry.md --plot docs/img/high_learners_retry.png \
     --title "TD3 / DDPG proposers, Empty 15x15, seed 0: test rule and exploration noise"
-agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_norunpairs_empty_s{0,1} "$R"/lrgp_empty_s0 \
+agg "$R"/high_{td3,ddpg}_empty_s0 "$R"/high_{td3,ddpg}_norunpairs_empty_s{0,1,2} "$R"/lrgp_empty_s0 \
     --group-by agent.high.algorithm,lrgp.one_run_pairs --out docs/results/high_learners_runpairs.md \
     --plot docs/img/high_learners_runpairs.png --title "Proposers with and without the one-run pairs, Empty 15x15, seed 0"
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/bellman_empty_s{0,1,2} "$R"/bellman_alpha005_empty_s0 --group-by lrgp.estimator,agent.high.alpha \

@@ -34,12 +34,22 @@ jobs() {
     echo "ddqn_empty_s$s algo=ddqn env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
     echo "ddqnher_empty_s$s algo=ddqn_her env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
   done
+  # flat baselines on FourRooms (thesis Figure 5.10), same budget as the LRGP runs above
+  for s in 0 1 2; do
+    echo "ddqn_fourrooms_s$s algo=ddqn env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+    echo "ddqnher_fourrooms_s$s algo=ddqn_her env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+  done
   echo "lrgp_pendulum_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "sac_pendulum_s0 algo=sac env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   echo "lrgp_pendulum10k_s0 env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
   echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
   echo "sacher_pendulum_g098_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.gamma=0.98"
+  # ... with 1,000-step episodes (the thesis gives no time limit), thesis SAC and gamma 0.98 + learned alpha
+  for a in sac sac_her; do
+    echo "${a/_/}_pendulum_ms1000_s0 algo=$a env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000"
+    echo "${a/_/}_pendulum_ms1000_g098_auto_s0 algo=$a env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000 env.gamma=0.98 agent.low.fixed_alpha=false"
+  done
   echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
@@ -61,7 +71,7 @@ jobs() {
     echo "high_${h}_retry_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 agent.high=$h lrgp.test_retry=penalised"
   done
   # ... without the one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1), -1), as the author's code has it
-  for s in 0 1; do
+  for s in 0 1 2; do
     for h in td3 ddpg; do
       echo "high_${h}_norunpairs_empty_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s agent.high=$h lrgp.one_run_pairs=false"
     done

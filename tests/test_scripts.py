@@ -141,6 +141,28 @@ def test_evaluate_flat_run(runs):
     assert json.dumps(m_plain, sort_keys=True) == json.dumps(metrics, sort_keys=True)
 
 
+def test_evaluate_stochastic_flag(runs, capsys):
+    from lrgp_torchrl.training.loop import evaluate_flat
+
+    learner, _, _ = evaluate.load_learner(runs["flat"], episodes=3)
+    seen = []
+
+    class Recording:  # the flat agent, recording which policy each step asks for
+        def act(self, td, explore):
+            seen.append(explore)
+            return learner.low.act(td, explore=explore)
+
+    evaluate_flat(learner.eval_env, Recording(), explore=True)
+    evaluate_flat(learner.eval_env, Recording())
+    assert len(seen) > 2 and seen[0] is True and seen[-1] is False and sorted(set(seen)) == [False, True]
+    assert evaluate.main([str(runs["flat"]), "--episodes", "3", "--stochastic"]) == 0
+    assert "3 stochastic test episodes" in capsys.readouterr().out
+    _, _, info = evaluate.evaluate_run(runs["flat"], episodes=2, stochastic=True)
+    assert info["stochastic"] is True
+    assert evaluate.main([str(runs["lrgp0"]), "--stochastic"]) == 2
+    assert "flat runs only" in capsys.readouterr().err
+
+
 def test_evaluate_missing_run_dir_errors_cleanly(tmp_path):
     proc = subprocess.run([sys.executable, "evaluate.py", str(tmp_path / "nope")], cwd=ROOT, env=_env(),
                           capture_output=True, text=True, timeout=60)

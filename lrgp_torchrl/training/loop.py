@@ -140,16 +140,17 @@ class LRGPLearner(_Learner):
         self.eval_collector.load_state_dict(state["eval_collector"])
 
 
-def evaluate_flat(env, agent) -> TensorDict:
-    """One episode in each of the B envs with the greedy policy; returns per-episode
-    ``success`` and ``steps`` (the time-limit is the only failure mode of a flat agent)."""
+def evaluate_flat(env, agent, explore: bool = False) -> TensorDict:
+    """One episode in each of the B envs with the greedy policy (with ``explore``, the training
+    policy: sampled / epsilon-greedy actions, a diagnostic); returns per-episode ``success`` and
+    ``steps`` (the time-limit is the only failure mode of a flat agent)."""
     B = env.batch_size[0]
     td = env.reset()
     alive = torch.ones(B, dtype=torch.bool, device=env.device)
     success = torch.zeros_like(alive)
     steps = torch.zeros(B, dtype=torch.long, device=env.device)
     for _ in range(env.max_episode_steps):
-        td = agent.act(td, explore=False)
+        td = agent.act(td, explore=explore)
         nxt = env.step(td)["next"]
         steps += alive.long()
         success |= alive & nxt["terminated"].squeeze(-1)
