@@ -330,7 +330,7 @@ def validate_all(cfg, choices: dict | None = None) -> None:
 
     try:
         env = make_env(cfg.env.name, batch_size=(1,), seed=0, **env_kwargs(cfg))
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, ImportError) as err:  # ImportError: an env of an optional extra
         raise ConfigError(f"config error at 'env': {err}") from err
     check_agents_fit_env(cfg, env)
     env.close(raise_if_closed=False)

@@ -355,6 +355,43 @@ def test_gym_adapter_truncation_partial_reset_and_seed():
     assert torch.equal(again["desired_goal"], start) and not torch.equal(other["desired_goal"], start)
 
 
+@pytest.mark.parametrize("batch_size", [(), (3,)])
+def test_gym_adapter_finished_envs_absorb_until_reset(batch_size):
+    """Stepping a batch with finished envs in it (batched evaluation does) is not gymnasium's
+    AssertionError: a finished env repeats its last transition until it is reset."""
+    env = make_gym_goal_env("TinyGoal-v0", batch_size=batch_size, seed=0, max_episode_steps=4)
+    inner = [env.env] if not batch_size else env.env.envs
+    td = env.reset()
+    zero = TensorDict(action=torch.zeros(*batch_size, 2), batch_size=batch_size)
+    for t in range(4):
+        if t == 1:  # env 0 reaches its goal at step 2; the others run to gymnasium's time limit (4)
+            inner[0].unwrapped.goal = inner[0].unwrapped.pos.copy()
+        nxt = env.step(zero.clone())["next"]
+    done = nxt["done"].reshape(-1)
+    assert done.all() and nxt["terminated"].reshape(-1)[0] and nxt["truncated"].reshape(-1)[1:].all()
+    first = nxt.clone()
+    again = env.step(zero.clone())["next"]  # every env finished: a no-op
+    assert (again == first).all()
+    if batch_size:
+        # reset env 1 only; env 0 (terminated) and env 2 (truncated by gymnasium) stay finished
+        mask = torch.tensor([False, True, False])
+        td = env.reset(TensorDict(_reset=mask.unsqueeze(-1), batch_size=batch_size))
+        assert env._steps.tolist() == [2, 0, 4]  # env 0's episode ended at step 2
+        move = TensorDict(action=torch.full((3, 2), 0.5), batch_size=batch_size)
+        nxt = env.step(move)["next"]
+        for k in ("observation", "desired_goal", "terminated", "truncated", "reward"):
+            assert torch.equal(nxt[k][~mask], first[k][~mask]), k
+        assert not nxt["done"][1] and not torch.equal(nxt["observation"][1], td["observation"][1])
+        assert env._steps.tolist() == [2, 1, 4]
+        td = env.reset(TensorDict(_reset=~mask.unsqueeze(-1), batch_size=batch_size))  # fresh episodes
+        assert env._steps.tolist() == [0, 1, 0]
+        nxt = env.step(move)["next"]
+        assert not nxt["done"].any() and env._steps.tolist() == [1, 2, 1]
+    else:
+        td = env.reset()
+        assert not env.step(zero.clone())["next"]["done"].any()
+
+
 def test_gym_adapter_bad_input():
     env = make_gym_goal_env("TinyGoal-v0", batch_size=(2,), seed=0)
     env.reset()
@@ -406,3 +443,29 @@ def test_make_env_takes_an_int_batch_size_and_the_package_exports_every_env():
     assert isinstance(make_env("pendulum", batch_size=2), envs.GoalPendulumEnv)
     with pytest.raises(AttributeError):
         envs.no_such_env
+
+
+# --- PointMaze (gymnasium-robotics, the .[robotics] extra) -----------------------------------------
+def test_pointmaze_without_the_extra_says_how_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gymnasium_robotics", None)  # import fails as if not installed
+    with pytest.raises(ImportError, match=r"\.\[robotics\]"):
+        make_env("pointmaze", batch_size=2)
+
+
+def test_pointmaze_through_the_adapter():
+    pytest.importorskip("gymnasium_robotics")
+    env = make_env("pointmaze", batch_size=3, seed=0)
+    check_env_specs(env)
+    # the goal space is the maze's free area (the desired_goal box is unbounded), with PointMaze's
+    # own 0.45 threshold as tolerance
+    assert env.goal_space.low.tolist() == [-1.5, -1.5] and env.goal_space.high.tolist() == [1.5, 1.5]
+    assert env.goal_space.tolerance.tolist() == pytest.approx([0.45, 0.45])
+    td = env.reset()
+    assert (td["desired_goal"].abs() <= 1.5).all()
+    g = td["achieved_goal"]
+    assert env.goal_achieved(g, g + 0.3).all() and not env.goal_achieved(g, g + 0.5).any()
+    assert make_env("pointmaze", maze="Medium", batch_size=1).goal_space.high.tolist() == [3.0, 3.0]
+    with pytest.raises(ValueError, match="maze"):
+        make_env("pointmaze", maze="NoSuchMaze")

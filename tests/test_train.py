@@ -285,6 +285,8 @@ BAD = {
     "algorithm_without_algo_group": (["algorithm=ddqn"], "her.enabled"),
     **({} if torch.cuda.is_available() else {"cuda_without_cuda": (["device=cuda"], "device")}),
     **({} if __import__("importlib").util.find_spec("wandb") else {"wandb_not_installed": (["logger=wandb"], "logger.backend")}),
+    **({} if __import__("importlib").util.find_spec("gymnasium_robotics")
+       else {"pointmaze_not_installed": (["env=pointmaze"], "gymnasium-robotics")}),
 }
 
 

@@ -5,12 +5,14 @@ from __future__ import annotations
 import inspect
 from typing import Callable
 
+import torch
+
 from .base import GoalEnv
 from .goal_space import Space, normalize_angle
 from .minigrid import SimpleMiniGridEnv
 
 __all__ = ["GoalEnv", "Space", "normalize_angle", "SimpleMiniGridEnv", "make_env", "register_env", "ENVS",
-           "GymGoalEnv", "make_gym_goal_env", "GoalPendulumEnv"]
+           "GymGoalEnv", "make_gym_goal_env", "GoalPendulumEnv", "make_pointmaze"]
 
 
 def __getattr__(name):
@@ -45,6 +47,42 @@ def _lazy_pendulum(**kwargs):
 
 
 register_env("pendulum", _lazy_pendulum)
+
+
+def make_pointmaze(maze: str = "UMaze", *, batch_size=(), seed: int | None = None, device="cpu",
+                   max_steps: int | None = None, goal_tolerance: float = 0.45, **make_kwargs) -> GoalEnv:
+    """gymnasium-robotics ``PointMaze_<maze>-v3`` through :func:`make_gym_goal_env`, as a
+    terminating goal task (``continuing_task=False``; achieved within 0.45, PointMaze's own
+    threshold, which is also the goal space's tolerance for reachability look-ups). The goal space
+    is bounded by the maze's free area (PointMaze's ``desired_goal`` box is unbounded, and a goal
+    proposer needs a bounded action space). Needs the ``.[robotics]`` extra."""
+    import contextlib
+    import io
+
+    try:
+        import gymnasium
+        # its import prints a notice about the Adroit hand envs' rewards to stderr: not about PointMaze
+        with contextlib.redirect_stderr(io.StringIO()):
+            import gymnasium_robotics
+    except ImportError as err:
+        raise ImportError(f"the PointMaze envs need gymnasium-robotics and mujoco ({err}); install them with "
+                          f"`pip install -e '.[robotics]'`") from None
+    from .gym_adapter import make_gym_goal_env
+
+    gymnasium.register_envs(gymnasium_robotics)
+    env_id = f"PointMaze_{maze}-v3"
+    if env_id not in gymnasium.registry:
+        raise ValueError(f"unknown PointMaze maze {maze!r} (no {env_id} in gymnasium-robotics)")
+    # the maze's free area: map cells of size maze_size_scaling (1), centred on the origin
+    probe = gymnasium.make(env_id, continuing_task=False).unwrapped
+    half = torch.tensor([probe.maze.x_map_center, probe.maze.y_map_center]) - probe.maze.maze_size_scaling
+    probe.close()
+    return make_gym_goal_env(env_id, batch_size=batch_size, seed=seed, device=device, continuing_task=False,
+                             goal_tolerance=goal_tolerance, max_episode_steps=max_steps,
+                             goal_low=(-half).tolist(), goal_high=half.tolist(), **make_kwargs)
+
+
+register_env("pointmaze", make_pointmaze)
 
 
 def make_env(name: str, batch_size=(), seed: int | None = None, device="cpu", **kwargs) -> GoalEnv:

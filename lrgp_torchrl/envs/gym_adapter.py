@@ -6,8 +6,13 @@
 convention: PointMaze, AntMaze, Fetch, Hand). Batch size ``()`` wraps one ``gymnasium.Env``;
 batch size ``[B]`` wraps a ``gymnasium.vector.SyncVectorEnv`` of B envs with autoreset disabled,
 so that a partial reset (``_reset`` mask) resets exactly the masked envs (gymnasium's
-``reset(options={"reset_mask": ...})``; stepping an env of it that is done and not reset is
-gymnasium's AssertionError; TorchRL's ``step_and_maybe_reset`` and collectors never do that).
+``reset(options={"reset_mask": ...})``).
+
+A finished episode is absorbing until it is reset: stepping a batch in which some envs are done
+(as batched evaluation loops and the hierarchical collector do, masking those rows out) returns
+their last transition again, unchanged. Gymnasium's vector env refuses to step an env whose
+episode it ended (autoreset disabled), so such envs are restarted out of sight before the batch is
+stepped and their new episode is never shown; the next ``_reset`` of those rows starts a fresh one.
 
 Goal achievement (:meth:`GymGoalEnv.goal_achieved`, vectorised), first that applies:
 
@@ -157,6 +162,9 @@ class GymGoalEnv(GoalEnv):
                                         shape=bs, device=self.device)
         self._steps = torch.zeros(bs, dtype=torch.long, device=self.device)
         self._obs: TensorDictBase | None = None
+        self._last: TensorDictBase | None = None  # the last step's output, repeated by finished envs
+        self._finished = torch.zeros(bs, dtype=torch.bool)  # done and not reset since
+        self._gym_ended = np.zeros(bs, dtype=bool)  # ended by gymnasium itself (it will not step them)
 
     def _box_spec(self, low, high):
         low = torch.as_tensor(np.asarray(low), dtype=torch.float32).flatten()
@@ -211,6 +219,9 @@ class GymGoalEnv(GoalEnv):
         if obs is not None:
             self._obs = self._to_td(obs)
         self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
+        m = mask.cpu()
+        self._finished = self._finished & ~m
+        self._gym_ended = self._gym_ended & ~m.numpy()
         false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
         return self._obs.clone().update(dict(done=false, terminated=false.clone(), truncated=false.clone()))
 
@@ -231,16 +242,30 @@ class GymGoalEnv(GoalEnv):
             a = u.numpy().astype(self._act_space.dtype)
         if bad.any():
             raise ValueError(f"GymGoalEnv: action out of the action space {self._act_space}: {action[bad].tolist()}")
+        finished = self._finished
+        if finished.any():
+            if not self.batch_dims or finished.all():
+                return self._last.clone()
+            if self._gym_ended.any():  # restarted out of sight, so that gymnasium steps the batch
+                self.env.reset(options={"reset_mask": self._gym_ended.copy()})
         obs, _, env_terminated, env_truncated, _ = self.env.step(a)
-        self._obs = self._to_td(obs)
-        self._steps = self._steps + 1
+        self._gym_ended = (np.asarray(env_terminated) | np.asarray(env_truncated)).reshape(self.batch_size)
+        new_obs = self._to_td(obs)
+        live = ~finished.to(self.device)
+        self._steps = self._steps + live.long()
         shape = (*self.batch_size, 1)
-        reached = self.goal_achieved(self._obs["achieved_goal"], self._obs["desired_goal"]).reshape(shape)
+        reached = self.goal_achieved(new_obs["achieved_goal"], new_obs["desired_goal"]).reshape(shape)
         terminated = reached | torch.as_tensor(np.asarray(env_terminated), device=self.device).reshape(shape)
         truncated = (torch.as_tensor(np.asarray(env_truncated), device=self.device).reshape(shape)
                      | (self._steps >= self.max_episode_steps).reshape(shape)) & ~terminated
-        return self._obs.clone().update(dict(reward=reached.float() - 1.0, terminated=terminated, truncated=truncated,
-                                             done=terminated | truncated))
+        out = new_obs.update(dict(reward=reached.float() - 1.0, terminated=terminated, truncated=truncated,
+                                  done=terminated | truncated))
+        if finished.any():  # finished envs repeat their last transition
+            out = torch.where(live.reshape(self.batch_size), out, self._last)
+        self._obs = out.select(*_GOAL_KEYS).clone()
+        self._last = out.clone()
+        self._finished = finished | out["done"].reshape(self.batch_size).cpu()
+        return out
 
     def render(self, index=None, **kwargs):
         """The gymnasium env's ``render()`` (env ``index`` of a vector env, default 0)."""
@@ -261,7 +286,8 @@ def make_gym_goal_env(env_id: str, *, batch_size=(), seed: int | None = None, de
     """Build a registered gymnasium goal env as a :class:`GymGoalEnv`: ``gymnasium.make(env_id,
     **make_kwargs)`` for ``batch_size=()``, a ``SyncVectorEnv`` of B of them (autoreset disabled)
     for ``batch_size=[B]``. E.g. ``make_gym_goal_env("PointMaze_UMaze-v3", continuing_task=False,
-    batch_size=[8])`` or ``make_gym_goal_env("FetchReach-v4")`` (with gymnasium-robotics)."""
+    goal_tolerance=0.45, batch_size=[8])`` (:func:`lrgp_torchrl.envs.make_pointmaze` adds goal
+    bounds; ``make_env("pointmaze")``; with gymnasium-robotics)."""
     batch_size = tuple(torch.Size(batch_size))
     if len(batch_size) > 1 or (batch_size and batch_size[0] < 1):
         raise ValueError(f"batch_size must be () or [B] with B >= 1, got {batch_size}")
