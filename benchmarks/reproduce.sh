@@ -51,6 +51,12 @@ jobs() {
     echo "${a/_/}_pendulum_ms1000_g098_auto_s0 algo=$a env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000 env.gamma=0.98 agent.low.fixed_alpha=false"
   done
   echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
+  # PointMaze UMaze through the gymnasium adapter (needs the .[robotics] extra; not a thesis env), SAC at
+  # both levels with a learned low-level alpha
+  echo "pointmaze_lrgp_auto_s0 env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
+  echo "pointmaze_sacher_auto_s0 algo=sac_her env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
+  echo "pointmaze_lrgp_auto_hl50_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 train.episodes=3000 train.num_envs=16 seed=0"
+  echo "pointmaze_lrgp_auto_hl50_mlp_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.reachability=mlp train.episodes=3000 train.num_envs=16 seed=0"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
   # estimation (Figure 5.5), Hl = 8 against 4 (Figure 5.8), FourRooms without the visited-goal

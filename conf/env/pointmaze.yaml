@@ -2,7 +2,8 @@
 # gymnasium goal-env adapter; needs the .[robotics] extra. Not a thesis environment: SAC at both
 # levels as on the Pendulum (Table A.4), and learning parameters of our choosing (not tuned):
 # 300 steps per episode (PointMaze UMaze's own limit) = Hh 12 x Hl 25; larger mazes allow more steps:
-# raise env.high_horizon with them.
+# raise env.high_horizon with them. The runs in docs/results.md learn the low level's alpha:
+# agent.low.fixed_alpha=false.
 defaults:
   - override /agent.low@_global_.agent.low: sac
 name: pointmaze
