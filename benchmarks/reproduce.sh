@@ -56,6 +56,8 @@ jobs() {
   echo "pointmaze_lrgp_auto_s0 env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
   echo "pointmaze_sacher_auto_s0 algo=sac_her env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
   echo "pointmaze_lrgp_auto_hl50_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 train.episodes=3000 train.num_envs=16 seed=0"
+  echo "pointmaze_lrgp_auto_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
+  echo "pointmaze_lrgp_auto_hl50_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
   echo "pointmaze_lrgp_auto_hl50_mlp_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.reachability=mlp train.episodes=3000 train.num_envs=16 seed=0"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
