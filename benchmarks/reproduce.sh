@@ -34,6 +34,9 @@ jobs() {
     echo "ddqn_empty_s$s algo=ddqn env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
     echo "ddqnher_empty_s$s algo=ddqn_her env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
   done
+  # one-seed FourRooms ablations (made with the stock losses, before the fused updates existed)
+  echo "ablation_fourrooms_authorhigh env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.fused=false agent.high.fused=false lrgp.one_run_pairs=false lrgp.penalty=-15"
+  echo "ablation_fourrooms_lowwide env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.fused=false agent.high.fused=false agent.low.hidden=[256,256]"
   # flat baselines on FourRooms (thesis Figure 5.10), same budget as the LRGP runs above
   for s in 0 1 2; do
     echo "ddqn_fourrooms_s$s algo=ddqn env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"

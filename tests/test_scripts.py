@@ -521,3 +521,28 @@ def test_high_level_probe_and_pendulum_random(runs):
     rand = subprocess.run([sys.executable, "benchmarks/pendulum_random.py", "--episodes", "64", "--steps", "50"],
                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     assert "reached the goal: 0.0000" in _check(rand, "pendulum_random.py")
+
+
+# --- benchmarks/reproduce.sh and benchmarks/make_results.sh ------------------------------------------
+def test_results_scripts_agree_with_the_stored_runs():
+    """Each stored run of docs/results/runs is made by one job of benchmarks/reproduce.sh (unique
+    names), and every run the tables of benchmarks/make_results.sh read is stored."""
+    import re
+
+    jobs = subprocess.run(["bash", "-c", 'source <(sed -n "/^jobs()/,/^}/p" benchmarks/reproduce.sh); jobs'],
+                          cwd=ROOT, capture_output=True, text=True, check=True).stdout.splitlines()
+    names = [line.split()[0] for line in jobs if line.strip()]
+    assert len(names) == len(set(names)), "duplicate job names in reproduce.sh"
+    stored = {p.name for p in (ROOT / "docs" / "results" / "runs").iterdir() if p.is_dir()}
+    assert stored == set(names), (f"stored but made by no job: {sorted(stored - set(names))}; "
+                                  f"jobs not stored: {sorted(set(names) - stored)}")
+    # make_results.sh with an aggregate that only lists the run directories it is given
+    script = (ROOT / "benchmarks" / "make_results.sh").read_text()
+    script = re.sub(r"^cd .*$", "", script, flags=re.M)
+    script = re.sub(r"^agg\(\) .*$", 'agg() { for a in "$@"; do case "$a" in docs/results/runs/*) echo "$a";; esac; done; }',
+                    script, flags=re.M)
+    read = subprocess.run(["bash", "-c", script, "make_results.sh", "docs/results/runs"], cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert len(read) > 50
+    missing = sorted({r for r in read if not all((ROOT / r / f).is_file() for f in ("eval.csv", "summary.json", "config.yaml"))})
+    assert not missing, f"make_results.sh reads runs that are not stored: {missing}"
