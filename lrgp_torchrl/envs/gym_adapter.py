@@ -262,8 +262,8 @@ class GymGoalEnv(GoalEnv):
                                   done=terminated | truncated))
         if finished.any():  # finished envs repeat their last transition
             out = torch.where(live.reshape(self.batch_size), out, self._last)
-        self._obs = out.select(*_GOAL_KEYS).clone()
         self._last = out.clone()
+        self._obs = self._last.select(*_GOAL_KEYS)  # the same tensors: neither is written in place
         self._finished = finished | out["done"].reshape(self.batch_size).cpu()
         return out
 
