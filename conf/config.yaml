@@ -23,6 +23,8 @@ train:
   checkpoint_every: 1000
   progress: auto
   log_every: 50
+  # stop after the first evaluation with test success >= this (null: train all episodes)
+  stop_at_success: null
 
 eval:
   every: 50

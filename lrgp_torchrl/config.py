@@ -123,6 +123,9 @@ class TrainConfig:
     #: "auto": a progress bar on a terminal, plain lines otherwise; "bar", "lines", "none"
     progress: str = "auto"
     log_every: int = 50
+    #: stop after the first evaluation whose test success rate is at least this (null: never);
+    #: for time-to-target measurements (SB3's StopTrainingOnRewardThreshold)
+    stop_at_success: Optional[float] = None
 
 
 @dataclass
@@ -228,6 +231,10 @@ def validate(cfg) -> None:
     _positive("train.num_envs", cfg.train.num_envs)
     _positive("train.checkpoint_every", cfg.train.checkpoint_every, allow_zero=True)
     _choice("train.progress", cfg.train.progress, ("auto", "bar", "lines", "none"))
+    if cfg.train.stop_at_success is not None and not 0.0 < cfg.train.stop_at_success <= 1.0:
+        _fail("train.stop_at_success", f"must be in (0, 1] or null, got {cfg.train.stop_at_success}")
+    if cfg.train.stop_at_success is not None and cfg.eval.every == 0:
+        _fail("train.stop_at_success", "needs evaluations during training (eval.every > 0)")
     _positive("eval.every", cfg.eval.every, allow_zero=True)
     _positive("eval.episodes", cfg.eval.episodes)
     _choice("logger.backend", cfg.logger.backend, ("csv", "tensorboard", "wandb", "none"))
@@ -338,6 +345,7 @@ def validate_all(cfg, choices: dict | None = None) -> None:
 
 #: the keys a resume may override: how long, how often to evaluate / checkpoint / report, threads
 RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.progress", "train.log_every",
+                      "train.stop_at_success",
                       "eval.every", "threads", "logger.kwargs")
 
 

@@ -32,3 +32,16 @@ def test_lrgp_solves_a_5x5_empty_grid(tmp_path):
     summary = run(tmp_path, ["algo=lrgp", "train.episodes=400", *SMALL])
     assert summary["success_rate"] >= 0.9, summary
     assert summary["subgoals_success_mean"] is not None
+
+
+def test_stop_at_success_stops_after_the_first_evaluation_that_reaches_it(tmp_path):
+    import csv
+
+    overrides = [o for o in SMALL if not o.startswith("eval.every")]
+    summary = run(tmp_path, ["algo=ddqn_her", "train.episodes=2000", "eval.every=25",
+                             "train.stop_at_success=0.9", *overrides])
+    rows = list(csv.DictReader(open(tmp_path / "eval.csv")))
+    rates = [float(r["success_rate"]) for r in rows]
+    assert rates[-1] >= 0.9 and all(r < 0.9 for r in rates[:-1]), rates
+    assert summary["episodes"] == int(rows[-1]["episode"]) < 2000
+    assert summary["success_rate"] == rates[-1]

@@ -282,6 +282,8 @@ BAD = {
     "sac_alpha_zero": (["agent.high.alpha=0"], "agent.high.alpha"),
     "bad_linear_points": (["exploration.schedule=linear", "exploration.points=[[0,1],[10]]"], "exploration.points"),
     "positive_penalty": (["lrgp.penalty=5"], "lrgp.penalty"),
+    "stop_at_success_above_one": (["train.stop_at_success=1.5"], "train.stop_at_success"),
+    "stop_at_success_without_evaluations": (["train.stop_at_success=0.9", "eval.every=0"], "train.stop_at_success"),
     "algorithm_without_algo_group": (["algorithm=ddqn"], "her.enabled"),
     **({} if torch.cuda.is_available() else {"cuda_without_cuda": (["device=cuda"], "device")}),
     **({} if __import__("importlib").util.find_spec("wandb") else {"wandb_not_installed": (["logger=wandb"], "logger.backend")}),

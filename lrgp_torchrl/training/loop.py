@@ -338,9 +338,14 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                             test_success=last_eval.get("success_rate", float("nan")))
             if _due(prev, episode, cfg.train.checkpoint_every):
                 checkpoint()
-            if episode >= total:
+            target = cfg.train.stop_at_success
+            if episode >= total or (target is not None and last_eval.get("episode") == episode
+                                    and last_eval["success_rate"] >= target):
                 break
     progress.close()
+    if episode < total:
+        progress.log(f"stopped at episode {episode}: test success {last_eval['success_rate']:.3f} >= "
+                     f"train.stop_at_success={cfg.train.stop_at_success}")
     if not last_eval or last_eval["episode"] != episode:
         last_eval = evaluate()
     checkpoint()
