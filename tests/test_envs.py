@@ -107,6 +107,29 @@ def test_forward_into_wall_stays_and_through_door_moves():
     assert step(env, FORWARD)["observation"].tolist() == [3, 7, 1]
 
 
+@pytest.mark.parametrize("name", ["minigrid_empty", "minigrid_fourrooms"])
+def test_tabulated_dynamics_equal_the_direct_ones(name, monkeypatch):
+    """A step reads the next state from a table built by ``_transition``; an env too large for
+    the table computes it directly: both give the same episodes."""
+    import lrgp_torchrl.envs.minigrid as mg
+
+    tabulated = make_env(name, batch_size=64, seed=3)
+    monkeypatch.setattr(mg, "_MAX_TABLE_KEYS", 0)
+    direct = make_env(name, batch_size=64, seed=3)
+    assert tabulated._next_state is not None and direct._next_state is None
+    gen = torch.Generator().manual_seed(0)
+    a, b = tabulated.reset(), direct.reset()
+    moves = 0
+    for _ in range(300):
+        action = torch.randint(0, 3, (64,), generator=gen)
+        before = a["observation"]
+        out, a = tabulated.step_and_maybe_reset(a.set("action", action))
+        out_b, b = direct.step_and_maybe_reset(b.set("action", action))
+        assert (out == out_b).all() and (a == b).all()
+        moves += int((out["next", "observation"][:, :2] != before[:, :2]).any(-1).sum())
+    assert moves > 1000  # the agents walked, through the table
+
+
 def test_turns_change_only_direction():
     env = make_env("minigrid_empty", seed=0)
     env.reset()

@@ -324,8 +324,8 @@ class HierarchicalCollector(BaseCollector):
                 next=TensorDict(observation=next_obs, achieved_goal=next_ag, desired_goal=top,
                                 reward=reached.float().unsqueeze(-1) - 1.0, terminated=reached.unsqueeze(-1),
                                 truncated=env_truncated.unsqueeze(-1),
-                                done=(reached | env_truncated).unsqueeze(-1), batch_size=[B]),
-                batch_size=[B],
+                                done=(reached | env_truncated).unsqueeze(-1), batch_size=[B], device=self.device),
+                batch_size=[B], device=self.device,
             )
             with self.timer("her"):
                 self._write_low(low_step, acting, ended)

@@ -215,6 +215,7 @@ class HindsightExperienceReplay:
         self.generator = generator
         self._n_envs = batch_size[0] if len(batch_size) else 1
         self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
+        self._env_rows = torch.arange(self._n_envs, device=self.device)
         self._episodes: torch.Tensor | None = None  # packed [B, L, F], allocated from the first step
         self._keys: set | None = None
 
@@ -275,7 +276,9 @@ class HindsightExperienceReplay:
 
     def _pack(self, step: TensorDictBase) -> torch.Tensor:
         lead = step.batch_size
-        return torch.cat([step.get(k).reshape(*lead, n).to(torch.float64) for k, _, _, _, n in self._layout], -1)
+        out = torch.empty(*lead, self._width, dtype=torch.float64, device=self.device)
+        # cat casts every leaf (bool, int, float) into the float64 output: no per-leaf .to()
+        return torch.cat([step.get(k).reshape(*lead, n) for k, _, _, _, n in self._layout], -1, out=out)
 
     def _unpack(self, packed: torch.Tensor) -> TensorDictBase:
         lead = packed.shape[:-1]
@@ -341,7 +344,7 @@ class HindsightExperienceReplay:
         """The one-step case (a collector tick) without boolean indexing: one gather/scatter to
         append, and the episode expansion only when some episode ends."""
         L = self.max_episode_steps
-        env = torch.arange(packed.shape[0], device=self.device)
+        env = self._env_rows
         if bool((valid & (self.lengths >= L)).any()):
             b = int((valid & (self.lengths >= L)).nonzero()[0])
             raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "

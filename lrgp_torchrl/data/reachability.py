@@ -208,6 +208,8 @@ class CellTable:
             self._ptr = 0
 
     def __len__(self) -> int:
+        if self._count is None:
+            self._count = int(self._table.sum())
         return self._count
 
     def _contains(self, keys: torch.Tensor) -> torch.Tensor:
@@ -229,10 +231,15 @@ class CellTable:
         keys = torch.as_tensor(keys, device=self.device).long().flatten()
         if keys.numel() == 0:
             return
-        if keys.min() < 0 or keys.max() >= self.n_keys:
-            raise ValueError(
-                f"keys must lie in 0..{self.n_keys - 1}, got range {keys.min().item()}..{keys.max().item()}"
-            )
+        lo, hi = torch.aminmax(keys)
+        if lo < 0 or hi >= self.n_keys:
+            raise ValueError(f"keys must lie in 0..{self.n_keys - 1}, got range {lo.item()}..{hi.item()}")
+        if self.backend == "dense" and self.capacity is None:
+            # a set without eviction (the visited-goal table, added to on every env step): no
+            # de-duplication needed, and the count is kept lazily (__len__)
+            self._table[keys] = True
+            self._count = None
+            return
         keys = _unique_in_order(keys) if self.capacity is not None else torch.unique(keys)
         new = keys[~self._contains(keys)]
         if self.capacity is not None:
@@ -522,6 +529,13 @@ class TabularReachability:
             if n_keys >= 2**62:
                 raise ValueError(f"{n_keys} (state cell, goal cell) keys overflow int64")
             self._table = CellTable(n_keys, capacity, backend, device)
+            # (state, goal) as one point of the joint cell grid: one validity check and one key
+            # computation per query (queried on every collector tick)
+            self._joint_low = torch.cat([state_space.low, goal_space.low]).to(self.device)
+            self._joint_high = torch.cat([state_space.high, goal_space.high]).to(self.device)
+            cells = (self._joint_high - self._joint_low + 1).long().tolist()
+            self._joint_strides = torch.tensor([math.prod(cells[i + 1:]) for i in range(len(cells))],
+                                               dtype=torch.long, device=self.device)
         else:
             if backend not in _BACKENDS:
                 raise ValueError(f"unknown backend {backend!r}; valid backends are {', '.join(_BACKENDS)}")
@@ -563,9 +577,10 @@ class TabularReachability:
         out_device = states.device
         states, goals = states.to(self.device), goals.to(self.device)
         if self.discrete:
-            valid = _in_space(self.state_space, states) & _in_space(self.goal_space, goals)
-            keys = torch.where(valid, self._keys(states, goals), -1)
-            found = self._table.contains(keys)
+            x = torch.cat([states, goals], -1)
+            valid = ((x == torch.floor(x)) & (x >= self._joint_low) & (x <= self._joint_high)).all(-1)
+            keys = ((x - self._joint_low).long() * self._joint_strides).sum(-1)  # == self._keys(states, goals)
+            found = self._table._contains(torch.where(valid, keys, 0)) & valid
         else:
             found = self._table.contains(torch.cat([states, goals], -1))
         return _epsilon_greedy(found, epsilon, generator).to(out_device)

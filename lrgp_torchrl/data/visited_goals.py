@@ -65,7 +65,7 @@ class VisitedGoals:
         goals = _check_points(goals, self.goal_space.dim, "goals").to(self.device)
         if self.goal_space.discrete:
             valid = _in_space(self.goal_space, goals)
-            found = self._table.contains(torch.where(valid, self.goal_space.index(goals), -1))
+            found = self._table._contains(torch.where(valid, self.goal_space.index(goals), 0)) & valid
         else:
             found = self._table.contains(goals)
         return _epsilon_greedy(found, epsilon, generator).to(out_device)

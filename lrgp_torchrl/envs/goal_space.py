@@ -50,6 +50,10 @@ class Space:
             self.tolerance = torch.as_tensor(self.tolerance, dtype=torch.float32).flatten().expand(self.dim).clone()
         self._angle_mask = torch.zeros(self.dim, dtype=torch.bool)
         self._angle_mask[list(self.angle_dims)] = True
+        if self.discrete:  # cached: index() runs on every env step (visited goals, reachability)
+            self._cells = tuple(int(n) for n in (self.high - self.low + 1).tolist())
+            strides = [math.prod(self._cells[i + 1:]) for i in range(len(self._cells))]
+            self._strides = torch.tensor(strides, dtype=torch.long)
 
     @property
     def dim(self) -> int:
@@ -59,7 +63,7 @@ class Space:
     def cells(self) -> tuple[int, ...]:
         """Number of cells per dimension (discrete spaces)."""
         self._require_discrete("cells")
-        return tuple(int(n) for n in (self.high - self.low + 1).tolist())
+        return self._cells
 
     @property
     def n_cells(self) -> int:
@@ -74,6 +78,8 @@ class Space:
         if self.tolerance is not None:
             self.tolerance = self.tolerance.to(device)
         self._angle_mask = self._angle_mask.to(device)
+        if self.discrete:
+            self._strides = self._strides.to(device)
         return self
 
     def difference(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -97,10 +103,7 @@ class Space:
         """Flat cell index (mixed radix, first dimension slowest) of integer points ``[..., dim]``."""
         self._require_discrete("index")
         rel = (x - self.low.to(x.device)).long()
-        idx = torch.zeros(x.shape[:-1], dtype=torch.long, device=x.device)
-        for n, col in zip(self.cells, rel.unbind(-1)):
-            idx = idx * n + col
-        return idx
+        return (rel * self._strides.to(x.device)).sum(-1)
 
     def from_index(self, idx: torch.Tensor) -> torch.Tensor:
         """Inverse of :meth:`index`."""

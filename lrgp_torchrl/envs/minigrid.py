@@ -24,6 +24,8 @@ __all__ = ["SimpleMiniGridEnv", "fourrooms_walls", "LAYOUTS"]
 
 TURN_LEFT, TURN_RIGHT, FORWARD = 0, 1, 2
 # (dx, dy) per direction: 0=+x, 1=+y (down), 2=-x, 3=-y
+#: largest grid (size * size * 4 directions * 3 actions) whose dynamics are tabulated
+_MAX_TABLE_KEYS = 1 << 22
 _DIRS = torch.tensor([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=torch.float32)
 
 
@@ -81,6 +83,15 @@ class SimpleMiniGridEnv(GoalEnv):
         self.goal_space = Space(low=[0, 0], high=[size - 1, size - 1], discrete=True)
         self._make_goal_specs([0, 0, 0], [size - 1, size - 1, 3],
                               Categorical(3, shape=self.batch_size, dtype=torch.int64, device=self.device))
+        # the dynamics as a next-state table over every (x, y, dir, action): a step is then one
+        # gather instead of a dozen small ops (most of a step's cost at small batch sizes)
+        n_keys = size * size * 4 * 3
+        self._next_state = None
+        if n_keys <= _MAX_TABLE_KEYS:
+            x, y, d, a = torch.meshgrid(*(torch.arange(n, device=self.device) for n in (size, size, 4, 3)), indexing="ij")
+            states = torch.stack([x, y, d], -1).reshape(-1, 3).float()
+            self._next_state = self._transition(states, a.reshape(-1))
+            self._key_strides = torch.tensor([size * 12, 12, 3], dtype=torch.long, device=self.device)
         bs = self.batch_size
         self._state = torch.zeros(*bs, 3, device=self.device)
         self._goal = torch.zeros(*bs, 2, device=self.device)
@@ -109,15 +120,8 @@ class SimpleMiniGridEnv(GoalEnv):
             batch_size=self.batch_size, device=self.device,
         )
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
-        self._check_action_shape(action, ())
-        if action.is_floating_point():
-            raise TypeError(f"SimpleMiniGridEnv: actions are integers 0..2, got dtype {action.dtype}")
-        if ((action < 0) | (action > 2)).any():
-            bad = action[(action < 0) | (action > 2)]
-            raise ValueError(f"SimpleMiniGridEnv: actions must be 0 (left), 1 (right) or 2 (forward), got {bad.tolist()}")
-        state = self._state
+    def _transition(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The next state of states ``[..., 3]`` under valid actions ``[...]`` (the dynamics)."""
         direction = state[..., 2].long()
         direction = torch.where(action == TURN_LEFT, (direction - 1) % 4, direction)
         direction = torch.where(action == TURN_RIGHT, (direction + 1) % 4, direction)
@@ -127,7 +131,21 @@ class SimpleMiniGridEnv(GoalEnv):
         tx, ty = target.long().clamp(0, self.size - 1).unbind(-1)
         can_move = (action == FORWARD) & inside & ~self.walls[tx, ty]
         pos = torch.where(can_move.unsqueeze(-1), target, pos)
-        self._state = torch.cat([pos, direction.float().unsqueeze(-1)], -1)
+        return torch.cat([pos, direction.float().unsqueeze(-1)], -1)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        self._check_action_shape(action, ())
+        if action.is_floating_point():
+            raise TypeError(f"SimpleMiniGridEnv: actions are integers 0..2, got dtype {action.dtype}")
+        if ((action < 0) | (action > 2)).any():
+            bad = action[(action < 0) | (action > 2)]
+            raise ValueError(f"SimpleMiniGridEnv: actions must be 0 (left), 1 (right) or 2 (forward), got {bad.tolist()}")
+        if self._next_state is not None:
+            self._state = self._next_state[(self._state.long() * self._key_strides).sum(-1) + action]
+        else:
+            self._state = self._transition(self._state, action)
+        pos = self._state[..., :2]
         self._steps = self._steps + 1
         reached = (pos == self._goal).all(-1, keepdim=True)
         truncated = (self._steps >= self.max_episode_steps).unsqueeze(-1) & ~reached
