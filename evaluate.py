@@ -106,12 +106,17 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
     try:
         validate(cfg)
     except ConfigError as err:
+        # a bad --device / --test-retry is the command line's, not the run's config file's
+        for option, key, value in (("--device", "'device'", device), ("--test-retry", "'lrgp.test_retry'", test_retry)):
+            if value is not None and f"config error at {key}" in str(err):
+                raise EvaluationError(f"{option} {value}: {str(err).split(': ', 1)[-1]}") from None
         raise EvaluationError(f"{config_path}: {err}") from None
     try:
         ckpt = load_checkpoint(ckpt_path, map_location=cfg.device)
         state = ckpt["learner"]
     except Exception as err:  # a truncated or foreign file: say which
-        raise EvaluationError(f"cannot load checkpoint {ckpt_path}: {type(err).__name__}: {err}") from None
+        raise EvaluationError(f"cannot load checkpoint {ckpt_path} (truncated, or not written by train.py?): "
+                              f"{type(err).__name__}: {err}") from None
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(seed))
     learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, int(cfg.seed))

@@ -32,7 +32,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     from evaluate import load_learner
 
-    from lrgp_torchrl.training.checkpoint import load_checkpoint
+    from lrgp_torchrl.training.checkpoint import load_buffer_state_dict, load_checkpoint
 
     learner, cfg, info = load_learner(args.run_dir, args.episodes)
     if cfg.algorithm != "lrgp":
@@ -53,7 +53,7 @@ def main(argv=None):
           f"penalised in all: {(same | achieved | ~allowed).float().mean().item():.3f}")
     if cfg.agent.high.algorithm == "sac":
         ckpt = load_checkpoint(os.path.join(args.run_dir, "checkpoints", "last.pt"))
-        learner.high_buffer.load_state_dict(ckpt["learner"]["high_buffer"])
+        load_buffer_state_dict(learner.high_buffer, ckpt["learner"]["high_buffer"])
         with warnings.catch_warnings():  # a sample size other than the buffer's batch size is intended
             warnings.simplefilter("ignore")
             batch = learner.high_buffer.sample(args.samples)

@@ -78,5 +78,5 @@ if __name__ == "__main__":
     args = p.parse_args()
     torch.manual_seed(0)
     torch.set_num_threads(1)
-    print("flat DDQN+HER on a stock Collector, test success:", flat_ddqn_her(args.episodes))
+    print(f"flat DDQN+HER on a stock Collector, test success: {flat_ddqn_her(args.episodes):.3f}")
     print("LRGP hierarchical collector:", lrgp_collector(args.episodes))

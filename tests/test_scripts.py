@@ -128,7 +128,8 @@ def test_evaluate_test_retry_override(runs, capsys):
     assert evaluate.main([str(runs["flat"]), "--test-retry", "penalised"]) == 2
     assert "LRGP runs only" in capsys.readouterr().err
     assert evaluate.main([str(runs["lrgp0"]), "--test-retry", "always"]) == 2
-    assert "lrgp.test_retry" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--test-retry always" in err and "not_allowed" in err and "config.yaml" not in err  # the option's fault
 
 
 def test_evaluate_flat_run(runs):

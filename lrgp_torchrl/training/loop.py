@@ -18,7 +18,8 @@ from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
 from . import builders
-from .checkpoint import latest_checkpoint, load_checkpoint, rng_state, save_atomic, set_rng_state
+from .checkpoint import (buffer_state_dict, latest_checkpoint, load_buffer_state_dict, load_checkpoint, rng_state,
+                         save_atomic, set_rng_state)
 from .metrics import EVAL_COLUMNS, episode_metrics
 from ..utils.timing import PhaseTimer
 from .progress import Progress
@@ -118,7 +119,7 @@ class LRGPLearner(_Learner):
 
     def state_dict(self) -> dict:
         return {"low": self.low.state_dict(), "high": self.high.state_dict(),
-                "low_buffer": self.low_buffer.state_dict(), "high_buffer": self.high_buffer.state_dict(),
+                "low_buffer": buffer_state_dict(self.low_buffer), "high_buffer": buffer_state_dict(self.high_buffer),
                 "reachability": self.reachability.state_dict(),
                 "visited": self.visited.state_dict() if self.visited is not None else None,
                 "collector": self.collector.state_dict(), "eval_collector": self.eval_collector.state_dict()}
@@ -134,8 +135,8 @@ class LRGPLearner(_Learner):
 
     def load_state_dict(self, state: dict):
         self.load_policy_state(state)
-        self.low_buffer.load_state_dict(state["low_buffer"])
-        self.high_buffer.load_state_dict(state["high_buffer"])
+        load_buffer_state_dict(self.low_buffer, state["low_buffer"])
+        load_buffer_state_dict(self.high_buffer, state["high_buffer"])
         self.collector.load_state_dict(state["collector"])
         self.eval_collector.load_state_dict(state["eval_collector"])
 
@@ -209,7 +210,7 @@ class FlatLearner(_Learner):
         episodes, both envs' state and RNG, and the stock collector's counters and its carrier
         (the observations the next step acts on: the collector has already reset the envs whose
         episode ended, so the env state alone does not say what the policy sees next)."""
-        return {"low": self.low.state_dict(), "low_buffer": self.low_buffer.state_dict(),
+        return {"low": self.low.state_dict(), "low_buffer": buffer_state_dict(self.low_buffer),
                 "her": self.her.state_dict() if self.her is not None else None,
                 "env_steps": self._env_steps, "env": self.env.env_state(),
                 "eval_env": self.eval_env.env_state(),
@@ -223,7 +224,7 @@ class FlatLearner(_Learner):
 
     def load_state_dict(self, state: dict):
         self.load_policy_state(state)
-        self.low_buffer.load_state_dict(state["low_buffer"])
+        load_buffer_state_dict(self.low_buffer, state["low_buffer"])
         if self.her is not None:
             self.her.load_state_dict(state["her"])
         self._env_steps = state["env_steps"]
@@ -326,7 +327,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
             learner.set_episode(episode)
             with timer("updates"):
                 losses = learner.update(n)
-            if _due(prev, episode, cfg.eval.every):
+            if _due(prev, episode, cfg.eval.every) or episode >= total:  # the last one before the last progress line
                 with timer("evaluation"):
                     last_eval = evaluate()
             if logger is not None and _due(prev, episode, cfg.train.log_every):
