@@ -524,6 +524,22 @@ def test_high_level_probe_and_pendulum_random(runs):
     assert "reached the goal: 0.0000" in _check(rand, "pendulum_random.py")
 
 
+def test_probe_test_time_and_pendulum_dense_sac(runs):
+    """benchmarks/probe_test_time.py evaluates a Simple MiniGrid LRGP checkpoint under three retry
+    rules; benchmarks/pendulum_dense_sac.py trains SAC on the dense-cost Pendulum (a short run)."""
+    probe = subprocess.run([sys.executable, "benchmarks/probe_test_time.py", str(runs["lrgp0"]), "--episodes", "6"],
+                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    rows = [line for line in _check(probe, "probe_test_time.py").splitlines() if line.startswith("| lrgp0")]
+    assert [r.split("|")[2].strip() for r in rows] == ["run's rule", "policy retry", "noise 2"]
+    assert all(0.0 <= float(r.split("|")[3]) <= 1.0 for r in rows)
+    flat = subprocess.run([sys.executable, "benchmarks/probe_test_time.py", str(runs["flat"]), "--episodes", "2"],
+                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    assert flat.returncode != 0 and "LRGP run on Simple MiniGrid" in flat.stderr
+    dense = subprocess.run([sys.executable, "benchmarks/pendulum_dense_sac.py", "--steps", "1200", "--test-episodes",
+                            "4"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180)
+    assert "final greedy success" in _check(dense, "pendulum_dense_sac.py")
+
+
 # --- benchmarks/reproduce.sh and benchmarks/make_results.sh ------------------------------------------
 def test_results_scripts_agree_with_the_stored_runs():
     """Each stored run of docs/results/runs is made by one job of benchmarks/reproduce.sh (unique
