@@ -38,8 +38,9 @@ def test_a_partly_filled_buffer_is_saved_as_far_as_it_is_filled_and_restored_exa
     save_atomic(buffer_state_dict(rb), tmp_path / "cut.pt")
     save_atomic(rb.state_dict(), tmp_path / "full.pt")
     assert os.path.getsize(tmp_path / "cut.pt") < os.path.getsize(tmp_path / "full.pt") / 2
-    restored = _buffer()
-    load_buffer_state_dict(restored, torch.load(tmp_path / "cut.pt", weights_only=False))
+    restored, state = _buffer(), torch.load(tmp_path / "cut.pt", weights_only=False)
+    load_buffer_state_dict(restored, state)
+    assert state["_storage"]["_cut_from"] == 1000  # the state itself is left as it was
     assert len(restored) == 10
     assert (restored.storage[:10] == rb.storage[:10]).all()
     # it goes on as the original does: same writes, same samples

@@ -84,10 +84,14 @@ def buffer_state_dict(buffer) -> dict:
 
 
 def load_buffer_state_dict(buffer, state: dict) -> None:
-    """Load a state written by :func:`buffer_state_dict` (or a plain ``state_dict``)."""
+    """Load a state written by :func:`buffer_state_dict` (or a plain ``state_dict``); ``state``
+    itself is left as it is."""
     storage = state.get("_storage", {})
-    capacity = storage.pop("_cut_from", None) if isinstance(storage, dict) else None
+    capacity = storage.get("_cut_from") if isinstance(storage, dict) else None
     if capacity is not None:
+        state, storage = copy.copy(state), copy.copy(storage)
+        state["_storage"] = storage
+        del storage["_cut_from"]
         def pad(t):
             if not torch.is_tensor(t):
                 return t
