@@ -33,6 +33,11 @@ agg "$R"/lrgp_fourrooms_s{0,1} --group-by algorithm --out docs/results/fourrooms
 agg "$R"/lrgp_fourrooms_handgrad_s{0,1} --group-by algorithm --out docs/results/fourrooms15_handgrad_s01.md
 agg "$R"/lrgp_fourrooms_her4_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15_her4_autograd.md
 agg "$R"/lrgp_fourrooms_her4_handgrad_s{0,1,2} --group-by algorithm --out docs/results/fourrooms15_her4_handgrad.md
+# one episode at a time (B = 1) against B = 16, thesis settings, seeds 0, 1, 2
+agg "$R"/lrgp_fourrooms_s{0,1,2} "$R"/lrgp_fourrooms_b1_s{0,1,2} --group-by train.num_envs \
+    --out docs/results/fourrooms15_b1.md --plot docs/img/fourrooms15_b1.png \
+    --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's code (rerun, seed 12345)" \
+    --title "FourRooms 15x15, thesis settings, seeds 0, 1, 2: B = 1 against B = 16"
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0,1,2} --group-by algorithm \
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

@@ -23,6 +23,10 @@ jobs() {
   for s in 0 1; do
     echo "lrgp_fourrooms_handgrad_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
   done
+  # one episode at a time (B = 1, the thesis's and the author's protocol) against the B = 16 runs above
+  for s in 0 1 2; do
+    echo "lrgp_fourrooms_b1_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=1 seed=$s"
+  done
   for s in 0 1 2; do
     echo "lrgp_fourrooms_her4_retry_low10_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.test_retry=penalised agent.low.updates_per_episode=10"
   done
