@@ -107,9 +107,9 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
         validate(cfg)
     except ConfigError as err:
         # a bad --device / --test-retry is the command line's, not the run's config file's
-        for option, key, value in (("--device", "'device'", device), ("--test-retry", "'lrgp.test_retry'", test_retry)):
-            if value is not None and f"config error at {key}" in str(err):
-                raise EvaluationError(f"{option} {value}: {str(err).split(': ', 1)[-1]}") from None
+        for option, key, value in (("--device", "device", device), ("--test-retry", "lrgp.test_retry", test_retry)):
+            if value is not None and err.key == key:
+                raise EvaluationError(f"{option} {value}: {err.detail}") from None
         raise EvaluationError(f"{config_path}: {err}") from None
     try:
         ckpt = load_checkpoint(ckpt_path, map_location=cfg.device)

@@ -24,7 +24,12 @@ LOW_AGENT_CHOICES = ("ddqn", "sac")
 
 
 class ConfigError(ValueError):
-    """A config value is wrong; the message names the key."""
+    """A config value is wrong; the message names the key (also ``key``, with the reason in
+    ``detail``, where one key is at fault)."""
+
+    def __init__(self, message: str, key: str | None = None, detail: str | None = None):
+        super().__init__(message)
+        self.key, self.detail = key, detail
 
 
 @dataclass
@@ -192,7 +197,7 @@ def register_configs() -> None:
 
 
 def _fail(key: str, msg: str):
-    raise ConfigError(f"config error at '{key}': {msg}")
+    raise ConfigError(f"config error at '{key}': {msg}", key=key, detail=msg)
 
 
 def _choice(key, value, options):

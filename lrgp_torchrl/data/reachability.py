@@ -524,16 +524,15 @@ class TabularReachability:
         self.device = torch.device(device)
         self.discrete = state_space.discrete and goal_space.discrete
         if self.discrete:
-            self._n_goal_cells = goal_space.n_cells
-            n_keys = state_space.n_cells * self._n_goal_cells
+            # (state, goal) as one point of the joint cell grid: one validity check and one key
+            # computation per query (queried on every collector tick)
+            cells = state_space.cells + goal_space.cells
+            n_keys = math.prod(cells)
             if n_keys >= 2**62:
                 raise ValueError(f"{n_keys} (state cell, goal cell) keys overflow int64")
             self._table = CellTable(n_keys, capacity, backend, device)
-            # (state, goal) as one point of the joint cell grid: one validity check and one key
-            # computation per query (queried on every collector tick)
             self._joint_low = torch.cat([state_space.low, goal_space.low]).to(self.device)
             self._joint_high = torch.cat([state_space.high, goal_space.high]).to(self.device)
-            cells = (self._joint_high - self._joint_low + 1).long().tolist()
             self._joint_strides = torch.tensor([math.prod(cells[i + 1:]) for i in range(len(cells))],
                                                dtype=torch.long, device=self.device)
         else:
@@ -545,8 +544,10 @@ class TabularReachability:
         """Number of entries: distinct pairs (discrete), stored pairs (continuous)."""
         return len(self._table)
 
-    def _keys(self, states, goals):
-        return self.state_space.index(states) * self._n_goal_cells + self.goal_space.index(goals)
+    def _keys(self, pairs: torch.Tensor) -> torch.Tensor:
+        """Cell keys of concatenated (state, goal) integer points ``[P, ds + dg]`` (mixed radix on the
+        joint grid: the state's cell index times the goal cells, plus the goal's)."""
+        return ((pairs - self._joint_low).long() * self._joint_strides).sum(-1)
 
     def add(self, states: torch.Tensor, goals: torch.Tensor):
         """Store reachable pairs ``states [P, ds]``, ``goals [P, dg]`` (e.g. from
@@ -557,7 +558,7 @@ class TabularReachability:
             for name, space, x in (("states", self.state_space, states), ("goals", self.goal_space, goals)):
                 if not bool(_in_space(space, x).all()):
                     raise ValueError(f"{name} must be integer points of their discrete space")
-            self._table.add(self._keys(states, goals))
+            self._table.add(self._keys(torch.cat([states, goals], -1)))
         else:
             self._table.add(torch.cat([states, goals], -1))
 
@@ -579,8 +580,7 @@ class TabularReachability:
         if self.discrete:
             x = torch.cat([states, goals], -1)
             valid = ((x == torch.floor(x)) & (x >= self._joint_low) & (x <= self._joint_high)).all(-1)
-            keys = ((x - self._joint_low).long() * self._joint_strides).sum(-1)  # == self._keys(states, goals)
-            found = self._table._contains(torch.where(valid, keys, 0)) & valid
+            found = self._table._contains(torch.where(valid, self._keys(x), 0)) & valid
         else:
             found = self._table.contains(torch.cat([states, goals], -1))
         return _epsilon_greedy(found, epsilon, generator).to(out_device)

@@ -310,6 +310,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                     run_dir / "checkpoints" / "last.pt")
 
     learner.set_episode(episode)
+    stopped = False  # by train.stop_at_success
     if episode < total:
         timer = timer or PhaseTimer(enabled=False)
         if isinstance(learner.collector, HierarchicalCollector):
@@ -340,11 +341,12 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
             if _due(prev, episode, cfg.train.checkpoint_every):
                 checkpoint()
             target = cfg.train.stop_at_success
-            if episode >= total or (target is not None and last_eval.get("episode") == episode
-                                    and last_eval["success_rate"] >= target):
+            stopped = (target is not None and last_eval.get("episode") == episode
+                       and last_eval["success_rate"] >= target)
+            if episode >= total or stopped:
                 break
     progress.close()
-    if episode < total:
+    if stopped:
         progress.log(f"stopped at episode {episode}: test success {last_eval['success_rate']:.3f} >= "
                      f"train.stop_at_success={cfg.train.stop_at_success}")
     if not last_eval or last_eval["episode"] != episode:
