@@ -253,6 +253,20 @@ def test_direct_env_steps_collect_what_public_steps_collect():
     assert (l0 == l1).all() and (h0 == h1).all()
 
 
+def test_resetting_finished_envs_keeps_the_other_envs_observations():
+    """An in-place reset of the envs whose episode ended leaves the others where they are: the
+    collector's next decisions see every env's true state (a partial ``EnvBase.reset`` fills the
+    entries it is not given with zeros)."""
+    env = make_env("minigrid_fourrooms", batch_size=(4,), size=9, seed=3)
+    c = collector(env, ScriptedHigh(lambda obs, g: g.clone()), ConstReach(True), hh=3, hl=4)
+    it = iter(c)
+    for _ in range(12):  # a batch ends when some env's episode did; the others keep going
+        next(it)
+        assert torch.equal(c._td["observation"], env._state)
+        assert torch.equal(c._td["achieved_goal"], env._state[:, :2])
+        assert torch.equal(c._td["desired_goal"], env._goal)
+
+
 def _place(c, env, start, goal):
     """Put env 0 of a one-env MiniGrid collector at ``start`` (x, y, dir) with episode ``goal``."""
     env._state = torch.tensor([start], dtype=torch.float32)

@@ -346,8 +346,12 @@ class HierarchicalCollector(BaseCollector):
         self.episodes += stats.shape[0]
         s["alive"] = s["alive"] & ~ended
         if self.reset_finished:
-            reset_td = self.env.reset(TensorDict(_reset=ended.unsqueeze(-1), batch_size=[B], device=self.device))
-            self._td = reset_td.select("observation", "achieved_goal", "desired_goal")
+            # a partial reset returns the new episodes' first observations where ``_reset`` is set
+            # and takes the other envs' entries from its input (EnvBase.reset fills entries missing
+            # from the input with zeros): pass the current observations, so that the envs still in
+            # an episode keep theirs (a copy: the reset writes into its input)
+            reset_in = self._td.clone().set("_reset", ended.unsqueeze(-1))
+            self._td = self.env.reset(reset_in).select("observation", "achieved_goal", "desired_goal")
             self._start_episodes(ended)
         return stats
 
