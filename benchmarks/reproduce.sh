@@ -10,6 +10,20 @@ cd "$(dirname "$0")/.."
 OUT=${1:-runs/results}
 mkdir -p "$OUT"
 jobs() {
+  # --- made after the fix of the collector's partial resets (commit f3a73f7): before it, each
+  # in-place reset of the envs whose episode ended gave every other env zero observations for one
+  # tick when B > 1 (docs/results.md, "The B > 1 reset defect"). Thesis settings, B = 16 and B = 4.
+  for s in 0 1 2; do
+    echo "lrgp_fourrooms_b16_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
+    echo "lrgp_empty_b16_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
+  done
+  for s in 0 1 2; do
+    echo "lrgp_fourrooms_b4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=4 seed=$s"
+  done
+  echo "lrgp_pendulum_b16_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+  # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
+  # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*) now give
+  # different numbers; `git checkout d357e79` reproduces them.
   for s in 0 1 2; do
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
     echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.fused=false agent.high.fused=false"

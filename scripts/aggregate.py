@@ -27,6 +27,7 @@ import argparse
 import csv
 import json
 import math
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,11 +185,22 @@ def _value(v) -> str:
     return str(v)
 
 
+#: the pseudo-key of ``--group-by`` that groups by run directory name, its seed suffix removed
+#: (``lrgp_fourrooms_b16_s0`` -> ``lrgp_fourrooms_b16``): for run sets whose configs are the same,
+#: e.g. the same command before and after a code change
+RUN_KEY = "run"
+
+
+def run_set(run: Run) -> str:
+    """The name of a run's directory without its ``_s<seed>`` suffix."""
+    return re.sub(r"_s\d+$", "", run.path.name)
+
+
 def group_runs(runs, group_by=None, ignore=DEFAULT_IGNORE) -> list[Group]:
     """Group ``runs`` by ``group_by`` keys, or by :func:`grouping_keys`. A run without a key
     counts as ``None`` for it; a ``group_by`` key that no run has is an error."""
     if group_by:
-        unknown = [k for k in group_by if not any(k in r.config for r in runs)]
+        unknown = [k for k in group_by if k != RUN_KEY and not any(k in r.config for r in runs)]
         if unknown:
             raise AggregateError(f"--group-by key(s) {unknown} are in no run's config.yaml")
         keys = list(group_by)
@@ -201,7 +213,7 @@ def group_runs(runs, group_by=None, ignore=DEFAULT_IGNORE) -> list[Group]:
                       file=sys.stderr)
     groups: dict[tuple, list] = {}
     for r in runs:
-        groups.setdefault(tuple(_value(r.config.get(k)) for k in keys), []).append(r)
+        groups.setdefault(tuple(run_set(r) if k == RUN_KEY else _value(r.config.get(k)) for k in keys), []).append(r)
     out = []
     for key, members in sorted(groups.items()):
         if keys:
@@ -383,7 +395,8 @@ def _parser():
     p.add_argument("--out", help="write the markdown table here (it is printed either way)")
     p.add_argument("--plot", help="write the learning-curve plot here (PNG, PDF, SVG by extension)")
     p.add_argument("--group-by", help="comma-separated config keys to group by (default: the keys that differ, "
-                                      "except seed)")
+                                      "except seed); 'run' groups by run directory name without its _s<seed> "
+                                      "suffix (for runs of the same config made with different code)")
     p.add_argument("--ignore", help="comma-separated config keys never to group by (besides seed and resume)")
     p.add_argument("--threshold", type=float, default=0.9, help="success rate for 'first episode ≥' (default 0.9)")
     p.add_argument("--band", choices=("minmax", "std"), default="minmax", help="spread band of the plot")

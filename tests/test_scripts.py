@@ -300,6 +300,12 @@ def test_aggregate_groups_and_statistics(tmp_path):
     assert _is_png(tmp_path / "c.png")
     by_lr = aggregate.group_runs(runs, ["agent.high.lr"])
     assert len(by_lr) == 1 and len(by_lr[0].runs) == 5
+    # the pseudo-key "run": run directory names without their seed suffix (same configs, other code)
+    for name, seed in (("old_s0", 0), ("old_s1", 1), ("new_s0", 0)):
+        _fake_run(tmp_path / "same" / name, _cfg(seed), ep, [0.5] * 4)
+    same = [aggregate.load_run(p) for p in aggregate.find_runs([tmp_path / "same"])]
+    by_run = aggregate.group_runs(same, ["run"])
+    assert [(g.label, len(g.runs)) for g in by_run] == [("run=new", 1), ("run=old", 2)]
 
 
 def test_aggregate_metric_panels(tmp_path, capsys):

@@ -1,0 +1,94 @@
+algorithm: lrgp
+seed: 2
+device: cpu
+resume: null
+threads: 1
+env:
+  name: minigrid_fourrooms
+  size: 15
+  max_steps: null
+  kwargs: {}
+  episodes: 25000
+  gamma: 1.0
+  low_horizon: 4
+  high_horizon: 15
+  run_limit: forward
+  visited_goals: true
+agent:
+  high:
+    algorithm: sac
+    gamma: 1.0
+    tau: 0.005
+    hidden:
+    - 128
+    - 128
+    - 128
+    - 128
+    lr: 0.0003
+    alpha: 1.0
+    fixed_alpha: true
+    buffer_size: 1000000
+    batch_size: 256
+    updates_per_episode: 5
+    compile: false
+    fused: true
+    kwargs: {}
+  low:
+    algorithm: ddqn
+    gamma: ${env.gamma}
+    tau: 0.005
+    hidden:
+    - 128
+    - 128
+    - 128
+    - 128
+    lr: 0.0003
+    alpha: 1.0
+    fixed_alpha: true
+    buffer_size: 500000
+    batch_size: 256
+    updates_per_episode: 5
+    compile: false
+    fused: true
+    kwargs: {}
+lrgp:
+  low_horizon: ${env.low_horizon}
+  high_horizon: ${env.high_horizon}
+  run_limit: ${env.run_limit}
+  estimator: monte_carlo
+  one_run_pairs: true
+  reachability: table
+  reachability_capacity: 100000
+  visited_goals: ${env.visited_goals}
+  penalty: null
+  reachability_updates: 5
+  test_retry: not_allowed
+her:
+  enabled: true
+  strategy: future
+  n_relabel: 1
+exploration:
+  schedule: exponential
+  start: 0.65
+  end: 0.1
+  decay: 0.9994
+  points:
+  - - 0
+    - 1.0
+  - - 2000
+    - 0.1
+train:
+  episodes: 12000
+  num_envs: 4
+  checkpoint_every: 1000
+  progress: lines
+  log_every: 500
+  stop_at_success: null
+eval:
+  every: 50
+  episodes: 50
+  seed_offset: 10000
+logger:
+  backend: none
+  project: lrgp_torchrl
+  kwargs: {}
