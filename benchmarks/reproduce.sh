@@ -22,7 +22,7 @@ jobs() {
   done
   echo "lrgp_pendulum_b16_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
-  # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*) now give
+  # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*, pointmaze_sacher*) now give
   # different numbers; `git checkout d357e79` reproduces them.
   for s in 0 1 2; do
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"

@@ -9,7 +9,6 @@ episodes legitimately see different tables and policies than sequential ones.
 """
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from lrgp_torchrl.collectors import HierarchicalCollector
@@ -29,18 +28,19 @@ class ScriptedResetEnv(SimpleMiniGridEnv):
         self.exhausted = torch.zeros(len(episodes), dtype=torch.bool)
 
     def _reset(self, tensordict=None, **kwargs):
-        mask = self._reset_mask(tensordict)
-        for i in mask.nonzero().flatten().tolist():  # test scaffolding, not a hot path
+        self._mask = self._reset_mask(tensordict)
+        return super()._reset(tensordict, **kwargs)
+
+    def _sample_start_goal(self):
+        """The next scripted (start, goal) of each env being reset; the others keep theirs."""
+        state, goal = self._state.clone(), self._goal.clone()
+        for i in self._mask.nonzero().flatten().tolist():  # test scaffolding, not a hot path
             if self.queue[i]:
-                start, goal = self.queue[i].pop(0)
-                self._state[i], self._goal[i] = torch.tensor(start).float(), torch.tensor(goal).float()
+                start, g = self.queue[i].pop(0)
+                state[i], goal[i] = torch.tensor(start).float(), torch.tensor(g).float()
             else:
                 self.exhausted[i] = True
-            self._steps[i] = 0
-        false = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
-        return TensorDict(observation=self._state.clone(), achieved_goal=self._state[:, :2].clone(),
-                          desired_goal=self._goal.clone(), done=false, terminated=false.clone(),
-                          truncated=false.clone(), batch_size=self.batch_size)
+        return state, goal
 
 
 class HashLow:
