@@ -8,8 +8,10 @@ Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_a
 - ``fused``: the default: ``lean`` plus the fused loss arithmetic of
   ``lrgp_torchrl.modules.fused`` (same losses and gradients, fewer and larger ops, gradients
   written by hand instead of through autograd);
-- ``compile``: ``lean`` plus ``torch.compile`` of the stock loss forward and backward;
-- ``compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
+- ``fused+compile``: ``fused`` with its arithmetic handed to ``torch.compile`` (``compile=True``);
+- ``stock+compile``: ``lean`` plus ``torch.compile`` of the stock loss forward and backward
+  (``compile=True, fused=False``);
+- ``stock+compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch with autograd (no TensorDict, no loss module).
 
 Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]``
@@ -137,8 +139,9 @@ SETTINGS = {
     "lean": dict(fused=False),
     "lean+novmap": dict(deactivate_vmap=True, fused=False),
     "fused": dict(),
-    "compile": dict(compile=True),
-    "compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}),
+    "fused+compile": dict(compile=True),
+    "stock+compile": dict(compile=True, fused=False),
+    "stock+compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}, fused=False),
 }
 
 
@@ -162,7 +165,7 @@ def main(argv=None):
             for setting, kw in SETTINGS.items():
                 if setting == "lean+novmap" and algorithm != "sac":
                     continue
-                if setting.startswith("compile") and args.no_compile:
+                if "compile" in setting and args.no_compile:
                     continue
                 torch.manual_seed(0)
                 agent = make_agent(algorithm, OBS, GOAL, ACTIONS[algorithm], **kw)
@@ -178,10 +181,10 @@ def main(argv=None):
                 rows.append((threads, algorithm, setting, ms, build[setting]))
     print(f"\none update, batch {B}, hidden 4x128, torch {torch.__version__}, {os.cpu_count()} CPUs visible, "
           f"best of {args.rounds} interleaved blocks of {args.iters}")
-    print(f"{'threads':>7} {'algo':>5} {'setting':>14} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
+    print(f"{'threads':>7} {'algo':>5} {'setting':>19} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
     stock = {(t, a): ms for t, a, s, ms, _ in rows if s == "stock"}
     for t, a, s, ms, b in rows:
-        print(f"{t:>7} {a:>5} {s:>14} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x {b:>10.1f}")
+        print(f"{t:>7} {a:>5} {s:>19} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x {b:>10.1f}")
 
 
 if __name__ == "__main__":

@@ -125,7 +125,7 @@ def test_settings_outside_the_fused_arithmetic_fall_back_to_the_stock_loss():
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, fixed_alpha=False).fused
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, skip_done_states=True).fused
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, lean=False).fused
-    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True).fused
+    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True, fused=False).fused
 
 
 @pytest.mark.parametrize("explore", [True, False])
@@ -152,3 +152,27 @@ def test_fast_acting_draws_the_stock_policies_actions(algo, action_spec, batch, 
     assert actions[0].dtype == actions[1].dtype
     torch.testing.assert_close(actions[0], actions[1])
     assert action_spec.is_in(actions[0].reshape(-1, *action_spec.shape)[0])
+
+
+@pytest.mark.parametrize("algo,action_spec", [CASES[0], CASES[2]], ids=["ddqn", "sac"])
+def test_compiled_fused_update_trains_to_the_eager_parameters(algo, action_spec):
+    """``compile=True`` hands the fused arithmetic to ``torch.compile``: same losses, same training.
+    Two agents of different initial parameters share one compiled graph (the parameters are its
+    inputs, not constants baked into it): each must train as its eager twin does."""
+    for seed in (0, 1):
+        agents = []
+        for compile in (True, False):
+            torch.manual_seed(seed)
+            agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, compile=compile))
+        assert all(a.fused for a in agents) and agents[0].compiled and not agents[1].compiled
+        losses = []
+        for step in range(20):  # the parameters change between calls: the compiled code must read them anew
+            for agent in agents:
+                torch.manual_seed(step)
+                losses.append(agent.update(batch_for(action_spec, seed=step)))
+        for a, b in zip(losses[0::2], losses[1::2]):
+            for key in b.keys():
+                torch.testing.assert_close(a[key], b[key], rtol=1e-4, atol=1e-5)
+        for (k, a), (_, b) in zip(agents[0].state_dict().items(), agents[1].state_dict().items()):
+            if isinstance(a, torch.Tensor):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=f"{algo}, seed {seed}: {k} differs")

@@ -21,8 +21,10 @@ fewer and larger ops; their ``act`` goes through the same fused networks (same r
 stock policy modules). ``fused=False`` runs the stock loss modules and policies. The finiteness
 check of the loss reads the value back on the host every ``check_every`` updates only (every
 update on CPU, where a read costs nothing) and still names the update that failed.
-``compile=True`` compiles the stock loss forward and backward with ``torch.compile`` instead
-(opt-in: 10-30 s to build; on this project's CPU it is slower than the fused arithmetic for SAC).
+``compile=True`` hands the fused arithmetic to ``torch.compile`` (inductor fuses its elementwise
+ops around the matrix products; opt-in: about 10-20 s to build on 2 CPU cores, faster updates
+after: docs/speed.md); with ``fused=False`` it compiles the stock loss forward and backward instead
+(slower than the fused arithmetic for SAC on this project's CPU).
 ``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). All compiled
 agents share one code object: past dynamo's recompile limit (8 graphs per process; TD3 needs two
 per agent) the extra ones silently run eagerly.
@@ -97,15 +99,16 @@ class Agent(nn.Module):
             target_updater.init_()
         self.foreach_target_update = foreach_target_update
         self._foreach = self._foreach_lists() if foreach_target_update else None
-        self._fused = fused_update(loss_module) if fused and not compile else None
+        # with compile, the fused arithmetic is what gets compiled (the stock loss if not fused)
+        self._fused = fused_update(loss_module, compile=compile) if fused else None
         # acting through the fused networks too: same networks, same random draws as the stock
         # policy modules, without their TensorDict and distribution machinery (per env step)
         self._fast_act = self._fused is not None and (algorithm == "sac" or isinstance(action_spec, Categorical))
-        if compile:
+        if self._fused is not None:
+            self._loss_backward = self._fused
+        elif compile:
             kwargs = compile if isinstance(compile, dict) else {}
             self._loss_backward = torch.compile(self._loss_backward_eager, **kwargs)
-        elif self._fused is not None:
-            self._loss_backward = self._fused
         else:
             self._loss_backward = self._loss_backward_eager
         self.compiled = bool(compile)
@@ -291,13 +294,14 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         gamma, tau, hidden, lr: discount, soft-update rate, hidden widths, AdamW learning rate.
         alpha, fixed_alpha: SAC's entropy weight (thesis: fixed at 1).
         device: where the networks live.
-        compile: ``torch.compile`` the loss forward and backward (a dict: keyword arguments
-            of ``torch.compile``, e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes
-            20-40 s on 2 CPU cores; see ``benchmarks/update_speed.py`` for when it pays.
+        compile: ``torch.compile`` the update: the fused arithmetic if ``fused`` applies, else
+            the stock loss forward and backward (a dict: keyword arguments of ``torch.compile``,
+            e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes 10-40 s on 2 CPU cores;
+            see ``benchmarks/update_speed.py`` for when it pays.
         lean: fused AdamW and a single foreach soft update (``False``: the plain stock
             ``AdamW`` and ``SoftUpdate.step``, for comparison).
         fused: DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`
-            (needs ``lean``; ignored with ``compile``; other algorithms run their stock loss).
+            (needs ``lean``; other algorithms run their stock loss).
 
     Algorithm options (``algo_kwargs``):
         ddqn: ``epsilon`` (initial, default 0.65: the schedule's start), ``loss_function`` ("l2").

@@ -158,8 +158,9 @@ class FusedDDQN:
     """Double DQN's loss (``DQNLoss(double_dqn=True, loss_function="l2")``): ``(Q(s)[a] - y)^2``
     averaged, ``y = r + gamma (1 - terminated) Q_target(s')[argmax_a Q(s')]`` (thesis Table A.1)."""
 
-    def __init__(self, loss: DQNLoss):
+    def __init__(self, loss: DQNLoss, compile: bool | dict = False):
         self.loss = loss
+        self._compute = _maybe_compile(self._compute_eager, compile)
         self.refresh()
 
     def refresh(self):
@@ -186,22 +187,28 @@ class FusedDDQN:
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
-            next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
-            next_value = _mlp(nobs, *self.target).gather(-1, next_action)
-            target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
-            layers, scale, offset = self.online
-            q, inputs = _mlp_cached(obs, layers, scale, offset)
-            if self.one_hot:
-                mask = action.to(q.dtype)
-            else:
-                index = action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long()
-                mask = torch.zeros_like(q).scatter_(-1, index, 1.0)
-            err = (q * mask).sum(-1, keepdim=True) - target
-            loss = err.pow(2).mean()
-            # d loss / d q: 2 (Q(s)[a] - y) / n at the taken action, 0 elsewhere
-            grads, _ = _mlp_backward(mask * err.mul(2.0 / err.shape[0]), inputs, layers)
-            _set_grads(layers, grads)
+            loss, grads = self._compute(obs, nobs, action, reward, terminated, float(self.loss.value_estimator.gamma))
+        _set_grads(self.online[0], grads)
         return TensorDict(loss=loss), loss
+
+    def _compute_eager(self, obs, nobs, action, reward, terminated, gamma: float):
+        """The loss and the online network's ``(d weight, d bias)`` per layer (plain tensors in and
+        out, no side effects: what ``compile=True`` hands to ``torch.compile``)."""
+        next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
+        next_value = _mlp(nobs, *self.target).gather(-1, next_action)
+        target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
+        layers, scale, offset = self.online
+        q, inputs = _mlp_cached(obs, layers, scale, offset)
+        if self.one_hot:
+            mask = action.to(q.dtype)
+        else:
+            index = action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long()
+            mask = torch.zeros_like(q).scatter_(-1, index, 1.0)
+        err = (q * mask).sum(-1, keepdim=True) - target
+        loss = err.pow(2).mean()
+        # d loss / d q: 2 (Q(s)[a] - y) / n at the taken action, 0 elsewhere
+        grads, _ = _mlp_backward(mask * err.mul(2.0 / err.shape[0]), inputs, layers)
+        return loss, grads
 
 
 class FusedSAC:
@@ -216,8 +223,9 @@ class FusedSAC:
     ``TanhNormal`` (safe tanh) mapped onto the action box.
     """
 
-    def __init__(self, loss: SACLoss):
+    def __init__(self, loss: SACLoss, compile: bool | dict = False):
         self.loss = loss
+        self._compute = _maybe_compile(self._compute_eager, compile)
         extractor = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
         mapping = extractor[0].scale_mapping
         self.scale_bias = float(mapping.bias)
@@ -266,29 +274,38 @@ class FusedSAC:
 
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
-        (computed by hand, see :meth:`_backward`); returns ``(losses, total)`` like the stock path."""
+        (computed by hand, see :meth:`_compute_eager`); returns ``(losses, total)`` like the stock path."""
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         shape = (obs.shape[0], self.loc.shape[-1])
         # the stock loss draws the next-state actions first, then the actor's
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         with torch.no_grad():
-            losses = self._backward(obs, nobs, action, reward, terminated, next_noise, noise,
-                                    self.loss.log_alpha.detach().exp(), with_actor)
+            losses, critic_grads, actor_grads = self._compute(
+                obs, nobs, action, reward, terminated, next_noise, noise, self.loss.log_alpha.detach().exp(),
+                float(self.loss.value_estimator.gamma), with_actor)
+        if actor_grads is not None:
+            _set_grads(self.actor[0], actor_grads)
+        _set_grads(self.critic[0], critic_grads)
+        losses = TensorDict(loss_actor=losses[0], loss_qvalue=losses[1], entropy=losses[2])
         total = losses["loss_qvalue"] + losses["loss_actor"] if with_actor else losses["loss_qvalue"]
         return losses, total
 
-    def _backward(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, with_actor):
-        """The losses of the class docstring and their gradients by hand: the chain rule through
-        the ReLU MLPs (:func:`_mlp_backward`), the critics' min, tanh and the biased softplus.
-        ``tests/test_fused.py`` checks every gradient against the stock ``SACLoss`` under autograd."""
+    def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: float,
+                       with_actor: bool):
+        """The losses of the class docstring (``(actor, critic, entropy)``) and their gradients by
+        hand (``(d weight, d bias)`` per layer of the critics, and of the actor if ``with_actor``,
+        else ``None``): the chain rule through the ReLU MLPs (:func:`_mlp_backward`), the critics'
+        min, tanh and the biased softplus. Plain tensors in and out, no side effects (what
+        ``compile=True`` hands to ``torch.compile``). ``tests/test_fused.py`` checks every gradient
+        against the stock ``SACLoss`` under autograd."""
         n, dim = obs.shape[0], noise.shape[-1]
         actor_layers, critic_layers = self.actor[0], self.critic[0]
         out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
         next_action, next_log_prob, _, _ = self._sample(out[n:], next_noise)
         next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
         next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
-        target = torch.where(terminated, 0.0, next_value).mul_(self.loss.value_estimator.gamma).add_(reward)
+        target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
         # critics: sum_i mean (Q_i(s, a) - y)^2
         pred, critic_inputs = _mlp_cached(torch.cat([obs, action], -1), *self.critic)
         err = pred - target
@@ -299,6 +316,7 @@ class FusedSAC:
         q_new, q_inputs = _mlp_cached(torch.cat([obs, new_action], -1), *self.critic)
         q_min = q_new.amin(0, keepdim=True)
         loss_actor = (alpha * log_prob - q_min.view(n)).mean()
+        actor_grads = None
         if with_actor:
             # d/dQ_i of -min_i Q_i / n: -1/n at the minimum (split evenly between ties, as amin does)
             at_min = (q_new == q_min).to(q_new.dtype)
@@ -311,22 +329,32 @@ class FusedSAC:
             d_std = torch.addcmul(-coef / std, d_u, noise)
             d_raw = d_std.mul_(torch.sigmoid(out[:n, dim:] + self.scale_bias))  # d softplus(raw + bias)
             actor_grads, _ = _mlp_backward(torch.cat([d_u, d_raw], -1), [h[:n] for h in actor_inputs], actor_layers)
-            _set_grads(actor_layers, actor_grads)
-        _set_grads(critic_layers, critic_grads)
-        return TensorDict(loss_actor=loss_actor, loss_qvalue=loss_qvalue, entropy=-log_prob.mean())
+        return (loss_actor, loss_qvalue, -log_prob.mean()), critic_grads, actor_grads
 
 
-def fused_update(loss) -> FusedDDQN | FusedSAC | None:
+def _maybe_compile(fn, compile: bool | dict):
+    """``fn`` itself, or ``torch.compile(fn)`` (whole graph, static shapes: the replay batch size
+    is fixed) with ``compile``'s keyword arguments if it is a dict. Compiling the fused arithmetic
+    lets inductor fuse its elementwise ops (ReLU masks, the tanh and softplus terms) around the
+    matrix products (docs/speed.md has the measured gain)."""
+    if not compile:
+        return fn
+    kwargs = {"fullgraph": True, "dynamic": False, **(compile if isinstance(compile, dict) else {})}
+    return torch.compile(fn, **kwargs)
+
+
+def fused_update(loss, compile: bool | dict = False) -> FusedDDQN | FusedSAC | None:
     """The fused update for a stock loss module if it is one :func:`make_agent` builds with the
     thesis's settings (``DQNLoss`` double DQN or ``SACLoss`` v2 fixed alpha, l2, TD(0), plain
-    ReLU ``GoalConditionedMLP`` networks), else ``None``."""
+    ReLU ``GoalConditionedMLP`` networks), else ``None``. ``compile``: ``torch.compile`` its
+    arithmetic (a dict: keyword arguments of ``torch.compile``)."""
     from torchrl.objectives.value import TD0Estimator
 
     if not isinstance(getattr(loss, "_value_estimator", None), TD0Estimator) or loss.loss_function != "l2":
         return None
     if isinstance(loss, DQNLoss) and loss.double_dqn and loss.action_space in ("categorical", "one_hot", "one-hot"):
         mlp = _mlp_of(loss.value_network)
-        return FusedDDQN(loss) if mlp is not None and _plain_relu_mlp(mlp) else None
+        return FusedDDQN(loss, compile) if mlp is not None and _plain_relu_mlp(mlp) else None
     if isinstance(loss, SACLoss) and loss._version == 2 and loss.fixed_alpha and not loss.skip_done_states:
         mlps = [_mlp_of(loss.actor_network), _mlp_of(loss.qvalue_network)]
         if any(m is None or not _plain_relu_mlp(m) for m in mlps):
@@ -337,5 +365,5 @@ def fused_update(loss) -> FusedDDQN | FusedSAC | None:
         if (getattr(head, "distribution_class", None) is not TanhNormal or set(kwargs) != {"low", "high"}
                 or len(extractors) != 1 or not isinstance(extractors[0].scale_mapping, biased_softplus)):
             return None
-        return FusedSAC(loss)
+        return FusedSAC(loss, compile)
     return None
