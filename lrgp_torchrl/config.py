@@ -64,6 +64,9 @@ class AgentConfig:
     batch_size: int = 256
     #: network updates per training episode
     updates_per_episode: int = 5
+    #: torch.compile the update: the fused arithmetic (below) if it applies, else the stock loss.
+    #: Opt-in: 10-20 s to build on 2 CPU cores (needs a C++ compiler), SAC updates about a fifth
+    #: cheaper after (docs/speed.md)
     compile: bool = False
     #: fused update arithmetic for DDQN / SAC (same losses as the stock TorchRL modules, fewer ops;
     #: lrgp_torchrl/modules/fused.py); other algorithms always run their stock loss
