@@ -65,8 +65,8 @@ class AgentConfig:
     #: network updates per training episode
     updates_per_episode: int = 5
     #: torch.compile the update: the fused arithmetic (below) if it applies, else the stock loss.
-    #: Opt-in: 10-20 s to build on 2 CPU cores (needs a C++ compiler), SAC updates about a fifth
-    #: cheaper after (docs/speed.md)
+    #: Opt-in: needs a C++ compiler; the first run on a machine builds for 7-20 s per agent on 2
+    #: CPU cores (cached on disk after); SAC updates about a fifth cheaper (docs/speed.md)
     compile: bool = False
     #: fused update arithmetic for DDQN / SAC (same losses as the stock TorchRL modules, fewer ops;
     #: lrgp_torchrl/modules/fused.py); other algorithms always run their stock loss

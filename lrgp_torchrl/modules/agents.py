@@ -22,12 +22,14 @@ stock policy modules). ``fused=False`` runs the stock loss modules and policies.
 check of the loss reads the value back on the host every ``check_every`` updates only (every
 update on CPU, where a read costs nothing) and still names the update that failed.
 ``compile=True`` hands the fused arithmetic to ``torch.compile`` (inductor fuses its elementwise
-ops around the matrix products; opt-in: about 10-20 s to build on 2 CPU cores, faster updates
-after: docs/speed.md); with ``fused=False`` it compiles the stock loss forward and backward instead
-(slower than the fused arithmetic for SAC on this project's CPU).
-``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). All compiled
-agents share one code object: past dynamo's recompile limit (8 graphs per process; TD3 needs two
-per agent) the extra ones silently run eagerly.
+ops around the matrix products; opt-in: with an empty inductor cache, once per machine, the first
+update builds for 7-20 s on 2 CPU cores, later runs load the kernels in about a second; SAC's
+update is then about a fifth cheaper: docs/speed.md); with ``fused=False`` it compiles the stock
+loss forward and backward instead (slower than the fused arithmetic for SAC on this project's CPU).
+``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). Compiled fused
+agents of the same network shapes share one graph (the parameters are its inputs); compiled stock
+losses share one code object. Each new shape or setting adds a graph, and past dynamo's recompile
+limit (8 per code object; TD3 needs two per agent) the extra ones silently run eagerly.
 """
 from __future__ import annotations
 
@@ -296,8 +298,8 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         device: where the networks live.
         compile: ``torch.compile`` the update: the fused arithmetic if ``fused`` applies, else
             the stock loss forward and backward (a dict: keyword arguments of ``torch.compile``,
-            e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes 10-40 s on 2 CPU cores;
-            see ``benchmarks/update_speed.py`` for when it pays.
+            e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes 7-30 s on 2 CPU cores with
+            an empty inductor cache; see ``benchmarks/update_speed.py`` for when it pays.
         lean: fused AdamW and a single foreach soft update (``False``: the plain stock
             ``AdamW`` and ``SoftUpdate.step``, for comparison).
         fused: DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`

@@ -23,6 +23,8 @@ modules' on the same batch and the same random numbers (the critics' target acti
 first, then the actor's, as ``SACLoss.forward`` does). What the stock losses do beyond the
 arithmetic is not repeated: they also write a ``td_error`` priority into the sampled batch, which
 only prioritised replay reads (not used by LRGP). ``benchmarks/update_speed.py`` measures the gain.
+With ``compile=True`` each class's ``_compute_eager`` (batch and parameter tensors in, losses and
+gradients out, no side effects) runs under ``torch.compile`` (:func:`_maybe_compile`).
 
 Supported: a :class:`~lrgp_torchrl.modules.networks.GoalConditionedMLP` with ReLU activations
 behind each network, as :func:`~lrgp_torchrl.modules.agents.make_agent` builds them;
