@@ -23,7 +23,7 @@ check of the loss reads the value back on the host every ``check_every`` updates
 update on CPU, where a read costs nothing) and still names the update that failed.
 ``compile=True`` hands the fused arithmetic to ``torch.compile`` (inductor fuses its elementwise
 ops around the matrix products; opt-in: with an empty inductor cache, once per machine, the first
-update builds for 7-20 s on 2 CPU cores, later runs load the kernels in about a second; SAC's
+update builds for 7-20 s on 2 CPU cores, later runs load the kernels in a few seconds; SAC's
 update is then about a fifth cheaper: docs/speed.md); with ``fused=False`` it compiles the stock
 loss forward and backward instead (slower than the fused arithmetic for SAC on this project's CPU).
 ``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). Compiled fused
