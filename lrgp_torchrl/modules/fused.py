@@ -189,11 +189,11 @@ class FusedDDQN:
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
-            loss, grads = self._compute(obs, nobs, action, reward, terminated, float(self.loss.value_estimator.gamma))
+            loss, grads = self._compute(obs, nobs, action, reward, terminated, self.loss.value_estimator.gamma)
         _set_grads(self.online[0], grads)
         return TensorDict(loss=loss), loss
 
-    def _compute_eager(self, obs, nobs, action, reward, terminated, gamma: float):
+    def _compute_eager(self, obs, nobs, action, reward, terminated, gamma: torch.Tensor):
         """The loss and the online network's ``(d weight, d bias)`` per layer (plain tensors in and
         out, no side effects: what ``compile=True`` hands to ``torch.compile``)."""
         next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
@@ -285,7 +285,7 @@ class FusedSAC:
         with torch.no_grad():
             losses, critic_grads, actor_grads = self._compute(
                 obs, nobs, action, reward, terminated, next_noise, noise, self.loss.log_alpha.detach().exp(),
-                float(self.loss.value_estimator.gamma), with_actor)
+                self.loss.value_estimator.gamma, with_actor)
         if actor_grads is not None:
             _set_grads(self.actor[0], actor_grads)
         _set_grads(self.critic[0], critic_grads)
@@ -293,7 +293,7 @@ class FusedSAC:
         total = losses["loss_qvalue"] + losses["loss_actor"] if with_actor else losses["loss_qvalue"]
         return losses, total
 
-    def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: float,
+    def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: torch.Tensor,
                        with_actor: bool):
         """The losses of the class docstring (``(actor, critic, entropy)``) and their gradients by
         hand (``(d weight, d bias)`` per layer of the critics, and of the actor if ``with_actor``,
