@@ -48,7 +48,7 @@ def run(algo: str, env: str, B: int, episodes: int, extra: list[str]) -> dict:
         wall = time.perf_counter() - t0
     tot = dict(timer.totals)
     collect = tot.get("collect", 0.0) - sum(tot.get(k, 0.0) for k in ("her", "expansion", "reachability"))
-    row = {"algo": algo, "B": B, "episodes": summary["episodes"], "wall_s": wall,
+    row = {"algo": algo, "B": B, "threads": int(cfg.threads), "episodes": summary["episodes"], "wall_s": wall,
            "s_per_episode": wall / summary["episodes"], "env_steps_per_s": summary["env_steps"] / wall,
            "updates_per_s": summary["updates"] / wall, "success": summary["success_rate"],
            "collect": collect, **{k: tot.get(k, 0.0) for k in PHASES if k != "collect"}}
@@ -69,14 +69,15 @@ def main(argv=None):
         for B in args.B:
             rows.append(run(algo, args.env, B, args.episodes, args.overrides))
             print(f"done {algo} B={B}: {rows[-1]['s_per_episode'] * 1e3:.1f} ms/episode", file=sys.stderr)
+    # each run sets torch's threads from its config (`threads=N` among the overrides; default 1)
     print(f"\n{args.env}, {args.episodes} training episodes per run, eval.every=50 eval.episodes=50, "
-          f"torch threads 1, {os.cpu_count()} cores\n")
-    head = ["algo", "B", "s/episode", "env steps/s", "updates/s", "success", *[f"{k} ms/ep" for k in PHASES]]
+          f"{os.cpu_count()} cores\n")
+    head = ["algo", "B", "threads", "s/episode", "env steps/s", "updates/s", "success", *[f"{k} ms/ep" for k in PHASES]]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for r in rows:
         n = r["episodes"]
-        cells = [r["algo"], r["B"], f"{r['s_per_episode']:.4f}", f"{r['env_steps_per_s']:.0f}",
+        cells = [r["algo"], r["B"], r["threads"], f"{r['s_per_episode']:.4f}", f"{r['env_steps_per_s']:.0f}",
                  f"{r['updates_per_s']:.0f}", f"{r['success']:.2f}",
                  *[f"{r[k] / n * 1e3:.2f}" for k in PHASES]]
         print("| " + " | ".join(map(str, cells)) + " |")

@@ -121,6 +121,14 @@ def test_batched_equals_concatenated_single(estimator, one_run_pairs):
     # padding beyond n_runs is never read
     endpoints[2, 2:] = endpoints[2, 2:].apply(lambda x: torch.full_like(x, float("nan")))
     assert (batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs) == batched).all()
+    # a batch whose longest episode is shorter than the padding: the same rows as episode by episode
+    short = torch.tensor([3, 0, 1, 2])
+    endpoints = endpoints[[1, 3, 4, 5]]
+    batched = batched_high_level_transitions(endpoints, short, estimator, one_run_pairs)
+    single = torch.cat([high_level_transitions(endpoints[e, : n + 1], estimator, one_run_pairs)
+                        for e, n in enumerate(short.tolist())])
+    assert batched.batch_size == (sum(count_high_level_transitions(n, one_run_pairs) for n in short.tolist()),)
+    assert (batched == single).all()
 
 
 def test_no_runs_gives_empty_transitions():

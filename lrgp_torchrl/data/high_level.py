@@ -164,7 +164,12 @@ def batched_high_level_transitions(
     n_episodes, n_endpoints = endpoints.batch_size
     n_runs = check_counts("n_runs", n_runs, n_episodes, n_endpoints - 1, obs.device)
 
-    table = _index_table(n_endpoints, one_run_pairs, obs.device)  # [T, 3]
+    # the rows of the table for L endpoints with j <= m are, in the same order, the table for m + 1
+    # endpoints (restricting a stable sort keeps it sorted): index only the triples of the batch's
+    # longest episode, not all C(L, 3) of the longest possible one (on FourRooms 15x15, L = 121: 0.29 M
+    # rows; two episodes of 5 and 9 runs took 1.37 ms with the full table, 0.11 ms with this one)
+    longest = int(n_runs.max()) if n_episodes else 0
+    table = _index_table(longest + 1, one_run_pairs, obs.device)  # [T, 3]
     valid = table[:, 2].unsqueeze(0) <= n_runs.unsqueeze(1)  # [E, T]
     e, t = valid.nonzero(as_tuple=True)  # episode-major, table order within an episode
     i, k, j = table[t].unbind(-1)
