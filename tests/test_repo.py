@@ -2,6 +2,8 @@
 import re
 from pathlib import Path
 
+import torch
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,11 +30,17 @@ def test_composition_example_runs():
 
 
 def test_readme_python_example_runs():
-    """The README's code example, with a smaller budget."""
+    """The README's code example, with a smaller budget: 160 steps per env, past FourRooms'
+    time limit of 120, so every env finishes an episode and HER writes it whatever the random
+    actions were (with 64 steps per env the buffer stayed empty unless an env reached its goal
+    by chance, which depended on the global RNG state the earlier tests left)."""
     readme = (ROOT / "README.md").read_text()
     code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[0]
-    small = code.replace("total_frames=102_400", "total_frames=1024").replace("500_000", "5000")
+    small = code.replace("total_frames=102_400", "total_frames=2560").replace("500_000", "5000")
     assert small != code
+    torch.manual_seed(0)
     scope: dict = {}
     exec(compile(small, "README.md", "exec"), scope)
-    assert len(scope["rb"]) > 0
+    # every env wrote at least one finished episode (originals + relabelled copies)
+    assert len(scope["rb"]) >= 2 * 16
+    assert bool(scope["rb"][:]["relabelled"].any())
