@@ -131,6 +131,22 @@ def test_batched_equals_concatenated_single(estimator, one_run_pairs):
     assert (batched == single).all()
 
 
+def test_index_tables_cached_per_power_of_two():
+    """Batches of every longest episode 0..L-1 share a few cached index tables (sizes rounded
+    up to powers of two), not one table per size."""
+    from lrgp_torchrl.data import high_level
+
+    length = 41
+    endpoints = TensorDict({"observation": torch.randn(1, length, 3), "achieved_goal": torch.randn(1, length, 2)},
+                           [1, length])
+    before = {k for k in high_level._TABLES if k[0] <= length}
+    for n in range(length):
+        out = batched_high_level_transitions(endpoints, torch.tensor([n]))
+        assert out.batch_size == (count_high_level_transitions(n),)
+    sizes = {k[0] for k in set(high_level._TABLES) - before if k[0] <= length}
+    assert sizes <= {1, 2, 4, 8, 16, 32, length}
+
+
 def test_no_runs_gives_empty_transitions():
     td = high_level_transitions(abcd_endpoints()[:1])
     assert td.batch_size == (0,)
