@@ -100,6 +100,18 @@ def test_count_rejects_bad_input():
         count_high_level_transitions(2.5)
 
 
+def _batched_equals_single(endpoints, n_runs, estimator, one_run_pairs):
+    """The batched expansion of ``endpoints`` is the episode-by-episode one, concatenated."""
+    batched = batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs)
+    single = torch.cat(
+        [high_level_transitions(endpoints[e, : n + 1], estimator, one_run_pairs)
+         for e, n in enumerate(n_runs.tolist())]
+    )
+    assert batched.batch_size == (sum(count_high_level_transitions(n, one_run_pairs) for n in n_runs.tolist()),)
+    assert (batched == single).all()
+    return batched
+
+
 @pytest.mark.parametrize("estimator", ["monte_carlo", "bellman"])
 @pytest.mark.parametrize("one_run_pairs", [True, False])
 def test_batched_equals_concatenated_single(estimator, one_run_pairs):
@@ -111,24 +123,12 @@ def test_batched_equals_concatenated_single(estimator, one_run_pairs):
         [n_eps, length],
     )
     n_runs = torch.tensor([0, 6, 1, 3, 2, 6])
-    batched = batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs)
-    single = torch.cat(
-        [high_level_transitions(endpoints[e, : n + 1], estimator, one_run_pairs)
-         for e, n in enumerate(n_runs.tolist())]
-    )
-    assert batched.batch_size == (sum(count_high_level_transitions(n, one_run_pairs) for n in n_runs.tolist()),)
-    assert (batched == single).all()
+    batched = _batched_equals_single(endpoints, n_runs, estimator, one_run_pairs)
     # padding beyond n_runs is never read
     endpoints[2, 2:] = endpoints[2, 2:].apply(lambda x: torch.full_like(x, float("nan")))
     assert (batched_high_level_transitions(endpoints, n_runs, estimator, one_run_pairs) == batched).all()
-    # a batch whose longest episode is shorter than the padding: the same rows as episode by episode
-    short = torch.tensor([3, 0, 1, 2])
-    endpoints = endpoints[[1, 3, 4, 5]]
-    batched = batched_high_level_transitions(endpoints, short, estimator, one_run_pairs)
-    single = torch.cat([high_level_transitions(endpoints[e, : n + 1], estimator, one_run_pairs)
-                        for e, n in enumerate(short.tolist())])
-    assert batched.batch_size == (sum(count_high_level_transitions(n, one_run_pairs) for n in short.tolist()),)
-    assert (batched == single).all()
+    # a batch whose longest episode is shorter than the padding
+    _batched_equals_single(endpoints[[1, 3, 4, 5]], torch.tensor([3, 0, 1, 2]), estimator, one_run_pairs)
 
 
 def test_index_tables_cached_per_power_of_two():
@@ -139,7 +139,7 @@ def test_index_tables_cached_per_power_of_two():
     length = 41
     endpoints = TensorDict({"observation": torch.randn(1, length, 3), "achieved_goal": torch.randn(1, length, 2)},
                            [1, length])
-    before = {k for k in high_level._TABLES if k[0] <= length}
+    before = set(high_level._TABLES)
     for n in range(length):
         out = batched_high_level_transitions(endpoints, torch.tensor([n]))
         assert out.batch_size == (count_high_level_transitions(n),)
