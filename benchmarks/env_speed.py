@@ -17,6 +17,7 @@ os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 import torch
 
 from lrgp_torchrl.envs import make_env
+from lrgp_torchrl.utils import describe_machine
 
 ENVS = ["minigrid_empty", "minigrid_fourrooms", "pendulum"]
 
@@ -49,7 +50,7 @@ def main(argv=None):
     parser.add_argument("--batch", nargs="+", type=int, default=[1, 256])
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"steps per measurement: {args.steps}; torch {torch.__version__}, 1 thread\n")
+    print(f"steps per measurement: {args.steps}; {describe_machine()}, 1 thread\n")
     print("| env | " + " | ".join(f"B={b} (env steps/s)" for b in args.batch) + " |")
     print("|---|" + "---:|" * len(args.batch))
     for name in args.envs:

@@ -27,7 +27,7 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 
 from lrgp_torchrl.config import register_configs, validate_all  # noqa: E402
 from lrgp_torchrl.training.loop import train  # noqa: E402
-from lrgp_torchrl.utils import PhaseTimer  # noqa: E402
+from lrgp_torchrl.utils import PhaseTimer, describe_machine  # noqa: E402
 
 register_configs()
 
@@ -71,7 +71,7 @@ def main(argv=None):
             print(f"done {algo} B={B}: {rows[-1]['s_per_episode'] * 1e3:.1f} ms/episode", file=sys.stderr)
     # each run sets torch's threads from its config (`threads=N` among the overrides; default 1)
     print(f"\n{args.env}, {args.episodes} training episodes per run, eval.every=50 eval.episodes=50, "
-          f"{os.cpu_count()} cores\n")
+          f"overrides: {' '.join(args.overrides) or 'none'} (later ones win); {describe_machine()}\n")
     head = ["algo", "B", "threads", "s/episode", "env steps/s", "updates/s", "success", *[f"{k} ms/ep" for k in PHASES]]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))

@@ -33,6 +33,7 @@ from torchrl.data import Bounded, Categorical  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 from lrgp_torchrl.modules import make_agent  # noqa: E402
+from lrgp_torchrl.utils import describe_machine  # noqa: E402
 
 B, N = 256, 15
 OBS = Bounded(torch.zeros(3), torch.tensor([N - 1.0, N - 1.0, 3.0]), (3,))
@@ -179,7 +180,7 @@ def main(argv=None):
             steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
             for setting, ms in time_blocks(steps, args.iters, args.rounds).items():
                 rows.append((threads, algorithm, setting, ms, build[setting]))
-    print(f"\none update, batch {B}, hidden 4x128, torch {torch.__version__}, {os.cpu_count()} CPUs visible, "
+    print(f"\none update, batch {B}, hidden 4x128, {describe_machine()}, "
           f"best of {args.rounds} interleaved blocks of {args.iters}")
     print(f"{'threads':>7} {'algo':>5} {'setting':>19} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
     stock = {(t, a): ms for t, a, s, ms, _ in rows if s == "stock"}

@@ -546,6 +546,33 @@ def test_probe_test_time_and_pendulum_dense_sac(runs):
     assert "final greedy success" in _check(dense, "pendulum_dense_sac.py")
 
 
+def test_speed_benchmarks_print_their_tables():
+    """benchmarks/lrgp_speed.py (LRGP and flat rows, every phase column), update_speed.py and
+    env_speed.py run end to end on tiny settings, and each names the machine in its header."""
+    from lrgp_torchrl.utils import cpu_model
+
+    speed = subprocess.run([sys.executable, "benchmarks/lrgp_speed.py", "--B", "1", "2", "--episodes", "3", "--env",
+                            "minigrid_empty", "env.size=5", "eval.episodes=4", "agent.low.batch_size=8",
+                            "agent.high.batch_size=8"], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                           timeout=240)
+    out = _check(speed, "lrgp_speed.py")
+    assert cpu_model() in out and f"{os.cpu_count()} cores" in out
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines()
+            if line.startswith("| lrgp |") or line.startswith("| ddqn_her |")]
+    assert [(r[0], r[1]) for r in rows] == [("lrgp", "1"), ("lrgp", "2"), ("ddqn_her", "1"), ("ddqn_her", "2")]
+    assert all(len(r) == 13 and float(r[3]) > 0 for r in rows)
+    assert all(float(r[11]) > 0 for r in rows), "every run did updates"  # the updates column
+    upd = subprocess.run([sys.executable, "benchmarks/update_speed.py", "--threads", "1", "--iters", "2", "--rounds",
+                          "1", "--no-compile"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
+    out = _check(upd, "update_speed.py")
+    assert cpu_model() in out and {"ddqn", "sac"} <= {line.split()[1] for line in out.splitlines()
+                                                     if line.strip().startswith("1 ")}
+    envs = subprocess.run([sys.executable, "benchmarks/env_speed.py", "--steps", "20", "--envs", "minigrid_empty",
+                           "--batch", "1", "4"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    out = _check(envs, "env_speed.py")
+    assert cpu_model() in out and any(line.startswith("| minigrid_empty |") for line in out.splitlines())
+
+
 # --- benchmarks/reproduce.sh and benchmarks/make_results.sh ------------------------------------------
 def test_results_scripts_agree_with_the_stored_runs():
     """Each stored run of docs/results/runs is made by one job of benchmarks/reproduce.sh (unique

@@ -1,0 +1,31 @@
+"""One line naming the machine a benchmark ran on (CPU model, cores, torch build), so that every
+printed table says which hardware its numbers belong to: the project's sessions have run on more
+than one CPU model, and speed numbers from different ones do not compare (docs/speed.md)."""
+from __future__ import annotations
+
+import os
+import platform
+
+import torch
+
+__all__ = ["cpu_model", "describe_machine"]
+
+
+def cpu_model() -> str:
+    """The CPU's model name from ``/proc/cpuinfo`` (Linux), else what :mod:`platform` knows."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def describe_machine() -> str:
+    """E.g. ``"AMD EPYC, 2 cores, torch 2.13.0+cpu"`` (plus the GPU's name where CUDA is available)."""
+    parts = [cpu_model(), f"{os.cpu_count()} cores", f"torch {torch.__version__}"]
+    if torch.cuda.is_available():
+        parts.append(f"GPU {torch.cuda.get_device_name(0)}")
+    return ", ".join(parts)
