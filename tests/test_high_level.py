@@ -224,3 +224,80 @@ def test_stock_loss_targets():
     terminated = bellman["next", "terminated"]
     expected = bellman["next", "reward"] + torch.where(terminated, 0.0, bootstrap)
     assert torch.allclose(loss(bellman.clone())["target_value"], expected.squeeze(-1))
+
+
+# --- HighLevelTransitionsTransform: the expansion on a ReplayBuffer's write side ------------------
+def _rb(**kw):
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from lrgp_torchrl.data import HighLevelTransitionsTransform
+
+    return ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=4, transform=HighLevelTransitionsTransform(**kw))
+
+
+@pytest.mark.parametrize("estimator", ["monte_carlo", "bellman"])
+def test_transform_writes_one_episodes_transitions(estimator):
+    rb = _rb(estimator=estimator)
+    rb.extend(abcd_endpoints())
+    assert len(rb) == 7
+    assert (rb[:] == high_level_transitions(abcd_endpoints(), estimator)).all()
+    rb.extend(abcd_endpoints()[:1])  # no runs: nothing to write
+    rb.extend(abcd_endpoints()[:3])  # A -> B -> C: 3 more
+    assert len(rb) == 10
+    assert (rb[7:] == high_level_transitions(abcd_endpoints()[:3], estimator)).all()
+    assert rb.sample().batch_size == (4,)
+
+
+def test_transform_padded_batch_with_mask_and_a_stock_loss_trains_on_it():
+    g = torch.Generator().manual_seed(0)
+    endpoints = TensorDict({"observation": torch.randn(3, 6, 3, generator=g),
+                            "achieved_goal": torch.randn(3, 6, 2, generator=g)}, [3, 6])
+    n_runs = torch.tensor([5, 0, 2])
+    endpoints["mask"] = torch.arange(6) <= n_runs.unsqueeze(-1)
+    rb = _rb(one_run_pairs=False)
+    rb.extend(endpoints)
+    expected = batched_high_level_transitions(endpoints.exclude("mask"), n_runs, one_run_pairs=False)
+    assert len(rb) == expected.batch_size[0] == count_high_level_transitions(5, False) + count_high_level_transitions(2, False)
+    assert (rb[:] == expected).all()
+    # a stock TorchRL loss samples from the buffer and steps
+    from torchrl.data import Bounded
+
+    from lrgp_torchrl.modules import make_agent
+
+    obs = Bounded(-3.0, 3.0, shape=(3,))
+    goal = Bounded(-3.0, 3.0, shape=(2,))
+    agent = make_agent("sac", obs, goal, goal, hidden=(16,), fused=False)
+    before = [p.detach().clone() for p in agent.loss_module.parameters()]
+    losses = agent.update(rb.sample())
+    assert all(torch.isfinite(v).all() for v in losses.values())
+    assert any(not torch.equal(b, p) for b, p in zip(before, agent.loss_module.parameters()))
+
+
+def test_transform_bad_input():
+    rb = _rb()
+    batch = abcd_endpoints().unsqueeze(0)
+    with pytest.raises(KeyError, match="'mask'"):
+        rb.extend(batch)
+    batch["mask"] = torch.tensor([[True, False, True, True]])
+    with pytest.raises(ValueError, match="prefix"):
+        rb.extend(batch)
+    batch["mask"] = torch.zeros(1, 4, dtype=torch.bool)
+    with pytest.raises(ValueError, match="start state"):
+        rb.extend(batch)
+    batch["mask"] = torch.ones(1, 4)
+    with pytest.raises(ValueError, match="bool"):
+        rb.extend(batch)
+    with pytest.raises(KeyError, match="achieved_goal"):
+        rb.extend(abcd_endpoints().exclude("achieved_goal"))
+    with pytest.raises(ValueError, match="batch size"):
+        rb.extend(abcd_endpoints().unsqueeze(0).unsqueeze(0))
+    with pytest.raises(ValueError, match="monte_carlo"):
+        _rb(estimator="td_lambda")
+    assert len(rb) == 0
+    from torchrl.envs import TransformedEnv
+
+    from lrgp_torchrl.data import HighLevelTransitionsTransform
+    from lrgp_torchrl.envs import make_env
+
+    with pytest.raises(RuntimeError, match="replay-buffer transform"):
+        TransformedEnv(make_env("minigrid_empty", size=5), HighLevelTransitionsTransform()).rollout(2)

@@ -4,6 +4,7 @@ expansion and penalties (Section 4.3.2), reachability (Section 4.3.3) and the vi
 from .her import HER_STRATEGIES, HERTransform, HindsightExperienceReplay, her_relabel
 from .high_level import (
     ESTIMATORS,
+    HighLevelTransitionsTransform,
     batched_high_level_transitions,
     count_high_level_transitions,
     high_level_transitions,
@@ -14,6 +15,6 @@ from .visited_goals import VisitedGoals
 
 __all__ = [
     "HER_STRATEGIES", "HERTransform", "HindsightExperienceReplay", "her_relabel",
-    "ESTIMATORS", "batched_high_level_transitions", "count_high_level_transitions", "high_level_transitions",
+    "ESTIMATORS", "HighLevelTransitionsTransform", "batched_high_level_transitions", "count_high_level_transitions", "high_level_transitions",
     "penalty_transitions", "MLPReachability", "TabularReachability", "run_reachable_pairs", "VisitedGoals",
 ]

@@ -25,6 +25,10 @@ pursued, already achieved by the current state, or never visited are not pushed 
 :func:`penalty_transitions` with reward ``-(Hh + 1)``.
 
 Runs that did not move the agent are skipped by the caller (the collector), not here.
+
+:class:`HighLevelTransitionsTransform` offers the same expansion as a write-side replay-buffer
+transform: a ``ReplayBuffer`` fed one episode's run endpoints (or a padded batch of episodes)
+writes that episode's high-level transitions.
 """
 from __future__ import annotations
 
@@ -33,6 +37,7 @@ import operator
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.envs.transforms import Transform
 
 from ._checks import check_counts
 
@@ -42,6 +47,7 @@ __all__ = [
     "batched_high_level_transitions",
     "penalty_transitions",
     "count_high_level_transitions",
+    "HighLevelTransitionsTransform",
 ]
 
 ESTIMATORS = ("monte_carlo", "bellman")
@@ -229,3 +235,78 @@ def penalty_transitions(
         raise ValueError(f"penalty must be finite, got {penalty}")
     reward = torch.full((p, 1), penalty, dtype=torch.float32, device=observation.device)
     return _transitions(observation, proposal, desired_goal, observation.clone(), reward, True)
+
+
+class HighLevelTransitionsTransform(Transform):
+    """The high-level transition expansion (thesis Section 4.3.2) as a write-side replay-buffer
+    transform (docs/design.md: "ReplayBuffers with HER and LRGP high-level transforms").
+
+    ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HighLevelTransitionsTransform())``:
+    ``rb.extend(endpoints)`` with one episode's run endpoints (``[n+1]``, ``observation`` and
+    ``achieved_goal``) writes its :func:`high_level_transitions` (``[M]``), which a stock
+    SACLoss / TD3Loss / DDPGLoss / DQNLoss samples and trains on unchanged. A padded batch of
+    episodes ``[E, L]`` needs a boolean ``mask_key`` entry ``[E, L]`` that is True on each
+    episode's endpoints ``0..n_e`` (a prefix of its row, as ``torchrl``'s ``split_trajectories``
+    marks padded trajectories), and writes the episodes' transitions one episode after the other
+    (:func:`batched_high_level_transitions`). Penalty transitions (:func:`penalty_transitions`)
+    are complete transitions already: extend the buffer with them directly.
+
+    It works as :class:`~lrgp_torchrl.data.HERTransform` does: ``ReplayBuffer.extend`` writes what
+    ``inv`` returns, whose batch size may differ from the input's, and ``None`` (an episode of
+    fewer runs than one transition needs) writes nothing. Use ``extend``, not ``add``; in a
+    ``Compose`` put it first. Sampling is untouched. The transform holds no state: every call
+    is one complete episode (or batch of them). Write side, not sample side: the expansion needs a
+    finished episode's endpoints, and what it writes are plain transitions that any sampler and
+    stock loss read; at sample time it would have to find episode boundaries in a flat storage.
+
+    Args:
+        estimator: ``"monte_carlo"`` (the thesis's choice) or ``"bellman"``.
+        one_run_pairs: also emit the one-run transitions ``(i, i+1, i+1)`` (the thesis; the
+            author's code: ``False``).
+        mask_key: the key of the valid-endpoint mask of a padded ``[E, L]`` batch.
+    """
+
+    def __init__(self, estimator: str = "monte_carlo", one_run_pairs: bool = True, mask_key="mask"):
+        _check_estimator(estimator)
+        super().__init__(in_keys=[], out_keys=[])
+        self.estimator, self.one_run_pairs, self.mask_key = estimator, bool(one_run_pairs), mask_key
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        if self.parent is not None:
+            raise RuntimeError("HighLevelTransitionsTransform is a replay-buffer transform; it cannot be "
+                               "appended to an env")
+        if not isinstance(tensordict, TensorDictBase):
+            raise TypeError(f"expected a TensorDict of run endpoints, got {type(tensordict).__name__}")
+        if tensordict.batch_dims == 1:
+            out = high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
+        elif tensordict.batch_dims == 2:
+            out = batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
+                                                 self.one_run_pairs)
+        else:
+            raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
+                             f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")
+        return out if out.batch_size[0] else None
+
+    def _n_runs(self, endpoints: TensorDictBase) -> torch.Tensor:
+        mask = endpoints.get(self.mask_key, None)
+        if mask is None:
+            raise KeyError(f"a padded batch of run endpoints [E, L] needs a boolean {self.mask_key!r} entry [E, L] "
+                           "marking each episode's endpoints (pass one episode [n+1] to do without)")
+        if mask.dtype != torch.bool or mask.shape != endpoints.batch_size:
+            raise ValueError(f"{self.mask_key!r} must be a bool tensor of shape {tuple(endpoints.batch_size)}, got "
+                             f"{mask.dtype} {tuple(mask.shape)}")
+        counts = mask.sum(-1)
+        prefix = torch.arange(mask.shape[-1], device=mask.device) < counts.unsqueeze(-1)
+        if not torch.equal(prefix, mask):
+            raise ValueError(f"{self.mask_key!r} must mark a prefix of each row (endpoints 0..n of an episode, then "
+                             "padding)")
+        if bool((counts < 1).any()):
+            raise ValueError(f"every episode needs at least its start state: a row of {self.mask_key!r} is all False")
+        return counts - 1
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError("HighLevelTransitionsTransform is a replay-buffer transform; it cannot be appended to "
+                           "an env")
