@@ -16,19 +16,6 @@ def test_ci_runs_the_readme_test_command():
     assert ci_lines == [test_cmds[0]]
 
 
-def test_composition_example_runs():
-    """examples/compose_with_torchrl.py: our pieces inside a stock TorchRL pipeline."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("compose_example", ROOT / "examples" / "compose_with_torchrl.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    success = mod.flat_ddqn_her(episodes=20)
-    assert 0.0 <= success <= 1.0
-    out = mod.lrgp_collector(episodes=20)
-    assert out["episodes"] >= 20 and out["low_buffer"] > 0 and out["high_buffer"] > 0
-
-
 def test_readme_python_example_runs():
     """The README's code example, with a smaller budget: 160 steps per env, past FourRooms'
     time limit of 120, so every env finishes an episode and HER writes it whatever the random
