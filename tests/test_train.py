@@ -19,6 +19,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from lrgp_torchrl.utils import describe_machine
+
 REPO = Path(__file__).resolve().parents[1]
 
 #: docs/design.md, "A training run writes": the columns of eval.csv, in this order
@@ -109,6 +111,7 @@ def check_run_files(run_dir: Path, *, episodes: int, every: int, algorithm: str,
 
     log = (run_dir / "train.log").read_text().splitlines()
     assert "started" in log[0] and f"episode {episodes}/{episodes}" in log[-2] and "done: " in log[-1]
+    assert describe_machine() in log[0]  # the machine its wall times belong to
 
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
     assert ckpt["episode"] == episodes

@@ -21,6 +21,7 @@ from . import builders
 from .checkpoint import (buffer_state_dict, latest_checkpoint, load_buffer_state_dict, load_checkpoint, rng_state,
                          save_atomic, set_rng_state)
 from .metrics import EVAL_COLUMNS, episode_metrics
+from ..utils.machine import describe_machine
 from ..utils.timing import PhaseTimer
 from .progress import Progress
 from .run_files import EvalCSV, make_logger, write_summary
@@ -284,7 +285,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode,
                         log_file=run_dir / "train.log")
     progress.log(f"{'resumed at episode ' + str(episode) if ckpt is not None else 'started'}: {cfg.algorithm} "
-                 f"on {cfg.env.name}, seed {seed}, {total} episodes")
+                 f"on {cfg.env.name}, seed {seed}, {total} episodes; {describe_machine()}, {cfg.threads} torch "
+                 f"thread(s)")  # wall times compare only on one machine (docs/speed.md, "Two CPU models")
     t0 = time.perf_counter() - elapsed
     recent = []
 
