@@ -15,6 +15,7 @@ from .visited_goals import VisitedGoals
 
 __all__ = [
     "HER_STRATEGIES", "HERTransform", "HindsightExperienceReplay", "her_relabel",
-    "ESTIMATORS", "HighLevelTransitionsTransform", "batched_high_level_transitions", "count_high_level_transitions", "high_level_transitions",
+    "ESTIMATORS", "HighLevelTransitionsTransform", "batched_high_level_transitions", "count_high_level_transitions",
+    "high_level_transitions",
     "penalty_transitions", "MLPReachability", "TabularReachability", "run_reachable_pairs", "VisitedGoals",
 ]

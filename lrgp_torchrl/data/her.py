@@ -58,7 +58,8 @@ from typing import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs.transforms import Transform
+
+from ._write_side import WriteSideTransform
 
 __all__ = ["her_relabel", "HindsightExperienceReplay", "HERTransform", "HER_STRATEGIES"]
 
@@ -399,7 +400,7 @@ class HindsightExperienceReplay:
         self.generator.set_state(state_dict["generator"])
 
 
-class HERTransform(Transform):
+class HERTransform(WriteSideTransform):
     """HER as a write-side replay-buffer transform (docs/design.md: "ReplayBuffers with HER").
 
     ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HERTransform(env.goal_achieved,
@@ -424,21 +425,12 @@ class HERTransform(Transform):
     def __init__(self, goal_achieved: GoalAchieved, batch_size, max_episode_steps: int,
                  strategy: str = "future", n_relabel: int = 1,
                  generator: torch.Generator | None = None, device="cpu"):
-        super().__init__(in_keys=[], out_keys=[])
+        super().__init__()
         self.her = HindsightExperienceReplay(goal_achieved, batch_size, max_episode_steps, strategy=strategy,
                                              n_relabel=n_relabel, generator=generator, device=device)
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
-        if self.parent is not None:
-            raise RuntimeError("HERTransform is a replay-buffer transform; it cannot be appended to an env")
-        out = self.her.add(tensordict)
-        return out if out.batch_size[0] else None
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return tensordict
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError("HERTransform is a replay-buffer transform; it cannot be appended to an env")
+    def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.her.add(tensordict)
 
     def get_extra_state(self) -> dict:
         return self.her.state_dict()

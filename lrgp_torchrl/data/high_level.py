@@ -37,9 +37,9 @@ import operator
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs.transforms import Transform
 
 from ._checks import check_counts
+from ._write_side import WriteSideTransform
 
 __all__ = [
     "ESTIMATORS",
@@ -237,7 +237,7 @@ def penalty_transitions(
     return _transitions(observation, proposal, desired_goal, observation.clone(), reward, True)
 
 
-class HighLevelTransitionsTransform(Transform):
+class HighLevelTransitionsTransform(WriteSideTransform):
     """The high-level transition expansion (thesis Section 4.3.2) as a write-side replay-buffer
     transform (docs/design.md: "ReplayBuffers with HER and LRGP high-level transforms").
 
@@ -268,24 +268,19 @@ class HighLevelTransitionsTransform(Transform):
 
     def __init__(self, estimator: str = "monte_carlo", one_run_pairs: bool = True, mask_key="mask"):
         _check_estimator(estimator)
-        super().__init__(in_keys=[], out_keys=[])
+        super().__init__()
         self.estimator, self.one_run_pairs, self.mask_key = estimator, bool(one_run_pairs), mask_key
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
-        if self.parent is not None:
-            raise RuntimeError("HighLevelTransitionsTransform is a replay-buffer transform; it cannot be "
-                               "appended to an env")
+    def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not isinstance(tensordict, TensorDictBase):
             raise TypeError(f"expected a TensorDict of run endpoints, got {type(tensordict).__name__}")
         if tensordict.batch_dims == 1:
-            out = high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
-        elif tensordict.batch_dims == 2:
-            out = batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
-                                                 self.one_run_pairs)
-        else:
-            raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
-                             f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")
-        return out if out.batch_size[0] else None
+            return high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
+        if tensordict.batch_dims == 2:
+            return batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
+                                                  self.one_run_pairs)
+        raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
+                         f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")
 
     def _n_runs(self, endpoints: TensorDictBase) -> torch.Tensor:
         mask = endpoints.get(self.mask_key, None)
@@ -303,10 +298,3 @@ class HighLevelTransitionsTransform(Transform):
         if bool((counts < 1).any()):
             raise ValueError(f"every episode needs at least its start state: a row of {self.mask_key!r} is all False")
         return counts - 1
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return tensordict
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError("HighLevelTransitionsTransform is a replay-buffer transform; it cannot be appended to "
-                           "an env")
