@@ -17,16 +17,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def execute(nb, cwd: Path, timeout: int = 1800):
+    """Execute the notebook ``nb`` (an ``nbformat`` node, changed in place) in a fresh
+    ``python3`` kernel whose working directory is ``cwd``."""
+    from nbclient import NotebookClient
+
+    NotebookClient(nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}).execute()
+    return nb
+
+
 def run_notebook(path: Path, timeout: int = 1800) -> float:
     """Execute ``path`` with its own folder as the working directory and write it back; returns
     the seconds it took."""
     import nbformat
-    from nbclient import NotebookClient
 
     nb = nbformat.read(path, as_version=4)
     t = time.perf_counter()
-    NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    execute(nb, path.parent, timeout)
     nbformat.write(nb, path)
     return time.perf_counter() - t
 

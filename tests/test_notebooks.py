@@ -3,12 +3,14 @@ stored executed, without errors, and still runs from top to bottom (shortened wi
 LRGP_NOTEBOOK_EPISODES) against the current code."""
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = ROOT / "notebooks"
 NAMES = ["quickstart", "compose_with_torchrl", "results"]
 
 
@@ -31,15 +33,17 @@ def test_notebook_is_stored_executed_without_errors(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs(name, monkeypatch):
     import nbformat  # the test extra installs nbclient and ipykernel
-    from nbclient import NotebookClient
 
+    spec = importlib.util.spec_from_file_location("run_notebooks", ROOT / "scripts" / "run_notebooks.py")
+    run_notebooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_notebooks)
     monkeypatch.setenv("LRGP_NOTEBOOK_EPISODES", "24")  # the kernel inherits the environment
     monkeypatch.setenv("RL_LOGGING_LEVEL", "WARNING")
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     for cell in nb.cells:
         if cell.cell_type == "code":
             cell.outputs = []
-    NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
+    run_notebooks.execute(nb, NOTEBOOKS, timeout=300)  # as scripts/run_notebooks.py runs them, not written back
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     assert any(o.output_type in ("stream", "execute_result", "display_data") for o in outputs)
