@@ -21,6 +21,8 @@ train:
   episodes: ${env.episodes}
   num_envs: 1
   checkpoint_every: 1000
+  # and whenever this many minutes passed since the last one (0: off): a killed run loses at most ~2 min
+  checkpoint_minutes: 2.0
   progress: auto
   log_every: 50
   # stop after the first evaluation with test success >= this (null: train all episodes)

@@ -8,6 +8,7 @@ Defaults are the thesis's (Appendix A); the author's code's choices are override
 """
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -15,12 +16,11 @@ from omegaconf import MISSING
 
 __all__ = ["Config", "validate", "register_configs", "ConfigError"]
 
-ALGORITHMS = ("lrgp", "ddqn", "ddqn_her", "sac", "sac_her")
-AGENTS = ("ddqn", "sac", "td3", "ddpg")
-DISCRETE_ACTION_AGENTS = ("ddqn",)
-CONTINUOUS_ACTION_AGENTS = ("sac", "td3", "ddpg")
-#: the choices of the agent.low config group (conf/agent.low/)
-LOW_AGENT_CHOICES = ("ddqn", "sac")
+# the choices live in lrgp_torchrl/choices.py (torch-free), shared with the code that acts on them
+from .choices import (AGENT_ALGORITHMS as AGENTS, BUILTIN_ENVS, CONTINUOUS_ACTION_AGENTS,  # noqa: E402
+                      DISCRETE_ACTION_AGENTS, ESTIMATORS, EXPLORATION_SCHEDULES, HER_STRATEGIES, LOGGER_BACKENDS,
+                      LOW_AGENT_CHOICES, PROGRAM_ALGORITHMS as ALGORITHMS, PROGRESS_MODES, REACHABILITY,
+                      RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES)
 
 
 class ConfigError(ValueError):
@@ -101,6 +101,9 @@ class LRGPConfig:
     #: test episodes: "not_allowed" (thesis, author: only a never-visited proposal makes the next one
     #: noisy) or "penalised" (any penalised proposal does, so a deterministic policy cannot repeat it)
     test_retry: str = "not_allowed"
+    #: test episodes: how a retried proposal is drawn: "uniform" (the author's noise around the greedy
+    #: proposal) or "policy" (a sample of the high agent's exploration policy)
+    retry_noise: str = "uniform"
 
 
 @dataclass
@@ -128,6 +131,9 @@ class TrainConfig:
     #: parallel training episodes (B)
     num_envs: int = 1
     checkpoint_every: int = 1000
+    #: also checkpoint when this many minutes of training passed since the last checkpoint (0: off),
+    #: so that a run killed at any moment loses at most about this much training
+    checkpoint_minutes: float = 2.0
     #: "auto": a progress bar on a terminal, plain lines otherwise; "bar", "lines", "none"
     progress: str = "auto"
     log_every: int = 50
@@ -213,15 +219,18 @@ def _positive(key, value, allow_zero=False):
         _fail(key, f"must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
 
 
-def validate(cfg) -> None:
+def validate(cfg, choices: dict | None = None) -> None:
     """Check the values of a composed config (types were checked by the schema).
 
-    Raises :class:`ConfigError` naming the first offending key. Needs the env registry only
-    (nothing is built)."""
-    from .envs import ENVS
-
+    Raises :class:`ConfigError` naming the first offending key. Imports no torch (nothing is
+    built): the built-in envs' facts come from :data:`lrgp_torchrl.choices.BUILTIN_ENVS`; an env
+    registered at run time (``lrgp_torchrl.envs.register_env``) is looked up in the registry."""
     _choice("algorithm", cfg.algorithm, ALGORITHMS)
-    _choice("env.name", cfg.env.name, sorted(ENVS))
+    if cfg.env.name not in BUILTIN_ENVS:
+        from .envs import ENVS  # a user-registered env (imports torch)
+
+        _choice("env.name", cfg.env.name, sorted(set(ENVS) | set(BUILTIN_ENVS)))
+    facts = BUILTIN_ENVS.get(cfg.env.name)
     if cfg.env.size is not None and cfg.env.size < 2:
         _fail("env.size", f"must be >= 2, got {cfg.env.size}")
     if cfg.env.max_steps is not None:
@@ -238,21 +247,21 @@ def validate(cfg) -> None:
     _positive("train.episodes", cfg.train.episodes)
     _positive("train.num_envs", cfg.train.num_envs)
     _positive("train.checkpoint_every", cfg.train.checkpoint_every, allow_zero=True)
-    _choice("train.progress", cfg.train.progress, ("auto", "bar", "lines", "none"))
+    _positive("train.checkpoint_minutes", cfg.train.checkpoint_minutes, allow_zero=True)
+    _positive("train.log_every", cfg.train.log_every)
+    _choice("train.progress", cfg.train.progress, PROGRESS_MODES)
     if cfg.train.stop_at_success is not None and not 0.0 < cfg.train.stop_at_success <= 1.0:
         _fail("train.stop_at_success", f"must be in (0, 1] or null, got {cfg.train.stop_at_success}")
     if cfg.train.stop_at_success is not None and cfg.eval.every == 0:
         _fail("train.stop_at_success", "needs evaluations during training (eval.every > 0)")
     _positive("eval.every", cfg.eval.every, allow_zero=True)
     _positive("eval.episodes", cfg.eval.episodes)
-    _choice("logger.backend", cfg.logger.backend, ("csv", "tensorboard", "wandb", "none"))
-    from .training.run_files import missing_logger_package
-
+    _choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
     missing = missing_logger_package(cfg.logger.backend)
     if missing is not None:
         _fail("logger.backend", missing)
     ex = cfg.exploration
-    _choice("exploration.schedule", ex.schedule, ("exponential", "linear"))
+    _choice("exploration.schedule", ex.schedule, EXPLORATION_SCHEDULES)
     for k in ("start", "end"):
         if not 0.0 <= getattr(ex, k) <= 1.0:
             _fail(f"exploration.{k}", f"must be in [0, 1], got {getattr(ex, k)}")
@@ -282,7 +291,7 @@ def validate(cfg) -> None:
         if not a.hidden or any((not isinstance(h, int)) or h < 1 for h in a.hidden):
             _fail(f"{p}.hidden", f"must be a non-empty list of positive ints, got {list(a.hidden)}")
     h = cfg.her
-    _choice("her.strategy", h.strategy, ("future", "final", "episode"))
+    _choice("her.strategy", h.strategy, HER_STRATEGIES)
     _positive("her.n_relabel", h.n_relabel)
     if cfg.algorithm != "lrgp" and bool(h.enabled) != cfg.algorithm.endswith("_her"):
         flat = cfg.algorithm.removesuffix("_her")
@@ -292,25 +301,52 @@ def validate(cfg) -> None:
         lr = cfg.lrgp
         _positive("lrgp.low_horizon", lr.low_horizon)
         _positive("lrgp.high_horizon", lr.high_horizon)
-        _choice("lrgp.run_limit", lr.run_limit, ("actions", "forward"))
-        _choice("lrgp.estimator", lr.estimator, ("monte_carlo", "bellman"))
-        _choice("lrgp.reachability", lr.reachability, ("table", "mlp"))
-        from .collectors.hierarchical import TEST_RETRY_RULES
-
+        _choice("lrgp.run_limit", lr.run_limit, RUN_LIMITS)
+        _choice("lrgp.estimator", lr.estimator, ESTIMATORS)
+        _choice("lrgp.reachability", lr.reachability, REACHABILITY)
         _choice("lrgp.test_retry", lr.test_retry, TEST_RETRY_RULES)
+        _choice("lrgp.retry_noise", lr.retry_noise, RETRY_NOISE)
         _positive("lrgp.reachability_capacity", lr.reachability_capacity)
+        _positive("lrgp.reachability_updates", lr.reachability_updates, allow_zero=True)
         if lr.penalty is not None and lr.penalty >= 0:
             _fail("lrgp.penalty", f"is the (negative) reward of a penalised proposal, got {lr.penalty}; "
                                   f"null gives the thesis's -(Hh + 1)")
+    flat = cfg.algorithm.removesuffix("_her")
+    if cfg.algorithm != "lrgp" and cfg.agent.low.algorithm != flat:
+        _fail("agent.low.algorithm", f"algo={cfg.algorithm} trains the flat agent agent.low, which must be "
+                                     f"{flat!r}, got {cfg.agent.low.algorithm!r}")
+    if choices:  # Hydra's group choices: a group file must not be contradicted by an override
+        for level in ("high", "low"):
+            chosen = choices.get(f"agent.{level}")
+            if chosen is not None and chosen != cfg.agent[level].algorithm:
+                _fail(f"agent.{level}", f"selected {chosen!r} but its config says algorithm "
+                                        f"{cfg.agent[level].algorithm!r}")
+    if facts is not None:
+        _check_env_facts(cfg, facts)
 
 
-def check_agents_fit_env(cfg, env) -> None:
-    """The low (or flat) agent must act in the env's action space; the high agent proposes goals
-    (any algorithm can: continuous ones through discretisation, ddqn over the cells of a
-    discrete goal space only)."""
-    from torchrl.data import Categorical, OneHot
+def _check_env_facts(cfg, facts) -> None:
+    """The combinations a built-in env rules out, from its facts alone (no env is built)."""
+    name = cfg.env.name
+    if cfg.env.size is not None and not facts.sized:
+        _fail("env.size", f"{name} has no grid size (set it to null)")
+    if cfg.algorithm == "lrgp" and cfg.lrgp.run_limit == "forward" and not facts.forward_action:
+        _fail("lrgp.run_limit", f"'forward' counts forward moves, and {name} has no forward action; use 'actions'")
+    _check_low_agent(cfg, name, facts.discrete_actions)
+    if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not facts.discrete_goals:
+        _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {name}'s goal space is continuous")
+    if facts.extra is not None:
+        missing = [m for m in _EXTRA_MODULES[facts.extra] if importlib.util.find_spec(m) is None]
+        if missing:
+            _fail("env", f"{name} needs {', '.join(missing)}: pip install -e '.[{facts.extra}]'")
 
-    discrete_actions = isinstance(env.action_spec, (Categorical, OneHot))
+
+#: the modules each optional extra of pyproject.toml provides (for the env facts' ``extra``)
+_EXTRA_MODULES = {"robotics": ("gymnasium_robotics", "mujoco")}
+
+
+def _check_low_agent(cfg, env_name: str, discrete_actions: bool) -> None:
+    """The low (or flat) agent must act in the env's action space."""
     low = cfg.agent.low.algorithm
     if cfg.algorithm == "lrgp":
         key, what = "agent.low.algorithm", f"{low!r}"
@@ -321,25 +357,35 @@ def check_agents_fit_env(cfg, env) -> None:
         kind = "discrete" if discrete_actions else "continuous"
         alt = ([f"algo={a}" for a in ALGORITHMS if a != "lrgp" and a.removesuffix("_her") in ok] if cfg.algorithm != "lrgp"
                else [f"agent.low={a}" for a in LOW_AGENT_CHOICES if a in ok])
-        _fail(key, f"{what} cannot act in {cfg.env.name}'s {kind} action space; use {' or '.join(alt)}")
+        _fail(key, f"{what} cannot act in {env_name}'s {kind} action space; use {' or '.join(alt)}")
+
+
+def missing_logger_package(backend: str) -> str | None:
+    """What to install for a logger backend whose package (tensorboard, wandb: optional extras of
+    the same name) is missing; None if nothing is."""
+    if backend not in ("tensorboard", "wandb"):
+        return None
+    if importlib.util.find_spec(backend) is not None:
+        return None
+    return f"{backend!r} is not installed: pip install -e '.[{backend}]', or use logger=csv"
+
+
+def check_agents_fit_env(cfg, env) -> None:
+    """The low (or flat) agent must act in the env's action space; the high agent proposes goals
+    (any algorithm can: continuous ones through discretisation, ddqn over the cells of a
+    discrete goal space only). For envs that :func:`validate` has no facts of (registered at run time)."""
+    from torchrl.data import Categorical, OneHot
+
+    _check_low_agent(cfg, cfg.env.name, isinstance(env.action_spec, (Categorical, OneHot)))
     if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not env.goal_space.discrete:
         _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {cfg.env.name}'s goal space is continuous")
 
 
 def validate_all(cfg, choices: dict | None = None) -> None:
-    """:func:`validate`, then the checks that need the env (built once, unbatched, cheaply):
-    its options, and that each agent can act in its action space."""
-    validate(cfg)
-    flat = cfg.algorithm.removesuffix("_her")
-    if cfg.algorithm != "lrgp" and cfg.agent.low.algorithm != flat:
-        _fail("agent.low.algorithm", f"algo={cfg.algorithm} trains the flat agent agent.low, which must be "
-                                     f"{flat!r}, got {cfg.agent.low.algorithm!r}")
-    if choices:
-        for level in ("high", "low"):
-            chosen = choices.get(f"agent.{level}")
-            if chosen is not None and chosen != cfg.agent[level].algorithm:
-                _fail(f"agent.{level}", f"selected {chosen!r} but its config says algorithm "
-                                        f"{cfg.agent[level].algorithm!r}")
+    """:func:`validate` (torch-free: most errors answer before torch loads), then the checks that
+    need the env (built once, unbatched, cheaply): its options, and that each agent can act in its
+    action space."""
+    validate(cfg, choices)
     from .envs import make_env
     from .training.builders import env_kwargs
 
@@ -352,15 +398,43 @@ def validate_all(cfg, choices: dict | None = None) -> None:
 
 
 #: the keys a resume may override: how long, how often to evaluate / checkpoint / report, threads
-RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.progress", "train.log_every",
+RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.checkpoint_minutes", "train.progress", "train.log_every",
                       "train.stop_at_success",
                       "eval.every", "threads", "logger.kwargs")
+
+
+#: config groups and the saved key that records each one's choice (a resume may repeat, not change them)
+RESUME_GROUPS = {"env": "env.name", "algo": "algorithm", "logger": "logger.backend",
+                 "agent.high": "agent.high.algorithm", "agent.low": "agent.low.algorithm"}
+
+
+def _same_as_saved(original, override: str, key: str) -> bool:
+    """Whether ``key=value`` sets ``key`` to the value it already has in the saved config."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    if override.startswith("~") or "=" not in override:
+        return False
+    try:
+        value = OmegaConf.select(OmegaConf.from_dotlist([override.lstrip("+")]), key)
+        saved = OmegaConf.select(original, key, default=None, throw_on_missing=False)
+    except (OmegaConfBaseException, ValueError):
+        return False
+    if OmegaConf.is_config(value) or OmegaConf.is_config(saved):
+        value = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+        saved = OmegaConf.to_container(saved, resolve=True) if OmegaConf.is_config(saved) else saved
+    if isinstance(saved, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    return value == saved
 
 
 def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     """The config and run directory of this invocation. Without ``resume``: ``cfg`` and Hydra's
     output dir. With ``resume=<run dir>``: the saved config of that run, with this command's
-    plain ``key=value`` overrides applied (e.g. ``train.episodes=20000``), and that run dir."""
+    plain ``key=value`` overrides applied (e.g. ``train.episodes=20000``), and that run dir.
+    Overrides of :data:`RESUME_OVERRIDABLE` keys apply; any other override (a config group
+    included) must repeat the saved value (the run's original command line may be given again),
+    and a changed one is refused, naming it."""
     from pathlib import Path
 
     from omegaconf import OmegaConf
@@ -372,16 +446,27 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     if not saved.is_file() or not (run_dir / "checkpoints" / "last.pt").is_file():
         raise FileNotFoundError(f"resume={cfg.resume!r}: not a run directory with config.yaml and "
                                 f"checkpoints/last.pt")
+    original = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved))
     keep = []
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
         if key == "resume":
             continue
-        if key in ("env", "algo", "logger", "agent.high", "agent.low"):
-            _fail(key, f"a resumed run keeps its config groups; '{o}' cannot change them")
+        if key in RESUME_GROUPS:
+            # the command the run was started with may be repeated: a group choice equal to the saved one is fine
+            value = o.split("=", 1)[1] if "=" in o else None
+            saved_value = OmegaConf.select(original, RESUME_GROUPS[key])
+            if value != saved_value:
+                _fail(key, f"a resumed run keeps its config groups; '{o}' would change {RESUME_GROUPS[key]} "
+                           f"from {saved_value!r}")
+            continue
         if not any(key == k or key.startswith(k + ".") for k in RESUME_OVERRIDABLE):
+            if _same_as_saved(original, o, key):
+                continue  # the original command repeated
+            was = OmegaConf.select(original, key, default="<unset>")
             _fail(key, f"a resumed run keeps the settings it was trained with (its checkpoint holds their "
-                       f"state); a resume may change only {', '.join(RESUME_OVERRIDABLE)}")
+                       f"state): '{o}' would change it from {was!r}; a resume may change only "
+                       f"{', '.join(RESUME_OVERRIDABLE)}")
         keep.append(o.lstrip("+"))
     merged = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved), OmegaConf.from_dotlist(keep))
     merged.resume = str(run_dir)

@@ -207,6 +207,36 @@ def test_evaluation_retries_penalised_proposals_with_noise(test_retry):
         assert step.max() <= 1  # each new top is the previous one moved by the noise
 
 
+def test_policy_retry_noise_draws_the_retry_from_the_exploration_policy():
+    """``retry_noise="policy"``: after a penalised proposal the next one comes from the high
+    agent's exploration policy (``explore=True``), not from noise around the greedy one; the greedy
+    proposal is kept where no retry is due."""
+    env = make_env("pendulum", batch_size=(8,), seed=0)
+    calls = []
+    far = torch.tensor([1.0, 3.0])
+
+    class GreedyOnGoal(ScriptedHigh):
+        def propose(self, td, explore=True):
+            calls.append(explore)
+            g = td["desired_goal"]
+            # greedy: the top goal itself (penalised); exploring: a goal far from it (pushed)
+            return far.expand_as(g).clone() if explore else g.clone()
+
+    class Still:
+        def act(self, td, explore=True):
+            td["action"] = torch.zeros(td.shape[0], 1)
+            return td
+
+    c = HierarchicalCollector(env, GreedyOnGoal(None), Still(), ConstReach(False), None, low_horizon=4,
+                              high_horizon=4, train=False, seed=0, test_retry="penalised", retry_noise="policy")
+    c.rollout_episodes()
+    assert calls[0] is False and True in calls  # greedy first, then a sampled retry
+    assert (c.stack.depth >= 1).all()  # the sampled proposals were pushed
+    assert torch.allclose(c.stack.goals[:, 1], far.expand(8, 2))
+    with pytest.raises(ValueError, match="retry_noise"):
+        HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, retry_noise="gaussian")
+
+
 def test_never_visited_proposals_are_penalised():
     from lrgp_torchrl.data import VisitedGoals
 

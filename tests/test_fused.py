@@ -32,13 +32,18 @@ def batch_for(action_spec, n=64, seed=0):
 
 
 CASES = [("ddqn", Categorical(3)), ("ddqn", OneHot(3)), ("sac", GRID_GOALS), ("sac", TORQUE)]
+#: SAC with a learned alpha (automatic entropy tuning), alpha started away from 1
+LEARNED = dict(fixed_alpha=False, alpha=0.3)
 
 
 @pytest.mark.parametrize("gamma", [1.0, 0.9])
-@pytest.mark.parametrize("algo,action_spec", CASES, ids=["ddqn-categorical", "ddqn-onehot", "sac-goals", "sac-torque"])
-def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, gamma):
+@pytest.mark.parametrize("algo,action_spec,kwargs", [c + ({},) for c in CASES] + [("sac", TORQUE, LEARNED),
+                                                                                 ("sac", GRID_GOALS, LEARNED)],
+                         ids=["ddqn-categorical", "ddqn-onehot", "sac-goals", "sac-torque", "sac-torque-learned-alpha",
+                              "sac-goals-learned-alpha"])
+def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwargs, gamma):
     torch.manual_seed(0)
-    agent = make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=gamma)
+    agent = make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=gamma, **kwargs)
     fused = fused_update(agent.loss_module)
     assert isinstance(fused, FusedDDQN if algo == "ddqn" else FusedSAC) and agent.fused
     # nudge the targets away from the online networks so that target and online passes differ
@@ -55,6 +60,8 @@ def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, gamm
         p.grad = None
     torch.manual_seed(1)
     losses, total = fused(batch.clone())
+    if kwargs.get("fixed_alpha") is False:
+        assert "loss_alpha" in losses.keys() and agent.loss_module.log_alpha in params
     for key in losses.keys():
         if key in stock.keys():
             torch.testing.assert_close(losses[key], stock[key].detach(), rtol=1e-5, atol=1e-5)
@@ -88,12 +95,13 @@ def test_fused_sac_critic_only_step_leaves_the_actor_alone():
         torch.testing.assert_close(p.grad, 2 * g, rtol=1e-4, atol=1e-6)
 
 
-@pytest.mark.parametrize("algo,action_spec", [CASES[0], CASES[2]], ids=["ddqn", "sac"])
-def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec):
+@pytest.mark.parametrize("algo,action_spec,kwargs", [CASES[0] + ({},), CASES[2] + ({},), ("sac", TORQUE, LEARNED)],
+                         ids=["ddqn", "sac", "sac-learned-alpha"])
+def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec, kwargs):
     agents = []
     for fused in (True, False):
         torch.manual_seed(0)
-        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, fused=fused))
+        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, fused=fused, **kwargs))
     assert agents[0].fused and not agents[1].fused
     for step in range(200):  # long enough for a systematic gradient difference to show under Adam
         for agent in agents:
@@ -122,10 +130,44 @@ def test_settings_outside_the_fused_arithmetic_fall_back_to_the_stock_loss():
     for algo in ("td3", "ddpg"):
         assert not make_agent(algo, OBS, GOAL, GRID_GOALS, hidden=SMALL).fused
     assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, loss_function="smooth_l1").fused
-    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, fixed_alpha=False).fused
+    assert make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, fixed_alpha=False).fused  # learned alpha: fused
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, skip_done_states=True).fused
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, lean=False).fused
     assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True, fused=False).fused
+
+
+def test_fused_update_refuses_what_it_does_not_handle_naming_the_setting():
+    from torchrl.objectives import SACLoss
+
+    agent = make_agent("sac", OBS, GOAL, TORQUE, hidden=SMALL)
+    loss = agent.loss_module
+    summed = SACLoss(loss.actor_network, loss.qvalue_network, num_qvalue_nets=2, loss_function="l2",
+                     action_spec=TORQUE, reduction="sum")
+    summed.make_value_estimator(gamma=0.9)
+    with pytest.raises(ValueError, match="reduction='sum'"):
+        fused_update(summed)
+    keyed = SACLoss(loss.actor_network, loss.qvalue_network, num_qvalue_nets=2, loss_function="l2",
+                    action_spec=TORQUE)
+    keyed.make_value_estimator(gamma=0.9)
+    keyed.set_keys(reward="my_reward")
+    with pytest.raises(ValueError, match="tensor_keys.*reward"):
+        fused_update(keyed)
+    bounded = SACLoss(loss.actor_network, loss.qvalue_network, num_qvalue_nets=2, loss_function="l2",
+                      action_spec=TORQUE, fixed_alpha=False, min_alpha=0.01, max_alpha=10.0)
+    bounded.make_value_estimator(gamma=0.9)
+    with pytest.raises(ValueError, match="min_alpha"):
+        fused_update(bounded)
+
+
+def test_the_fallback_to_the_stock_loss_is_logged_once(caplog):
+    from lrgp_torchrl.modules import agents
+
+    agents._logged_fallbacks.discard("skip_done_states=True")
+    with caplog.at_level("INFO", logger="lrgp_torchrl"):
+        for _ in range(3):
+            assert not make_agent("sac", OBS, GOAL, TORQUE, hidden=SMALL, skip_done_states=True).fused
+    lines = [r for r in caplog.records if "skip_done_states=True" in r.getMessage()]
+    assert len(lines) == 1 and lines[0].levelname == "WARNING" and "stock SACLoss" in lines[0].getMessage()
 
 
 @pytest.mark.parametrize("explore", [True, False])

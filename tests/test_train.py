@@ -189,9 +189,10 @@ def _rows_but_wall_time(run_dir: Path) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
 
 
-def _check_resume(tmp_path, overrides, half: int, full: int, every: int):
+def _check_resume(tmp_path, overrides, half: int, full: int, every: int, repeat: bool = False):
     """A ``full``-episode run, and a ``half``-episode run resumed to ``full``: identical eval.csv
-    rows (all columns but wall_time_s) and final summaries."""
+    rows (all columns but wall_time_s) and final summaries. ``repeat``: the resume command repeats
+    the original command's overrides (as a user re-running it with ``resume=`` added would)."""
     a, b = tmp_path / "uninterrupted", tmp_path / "resumed"
     pa = start_train(*overrides, f"train.episodes={full}", run_dir=a)
     pb = start_train(*overrides, f"train.episodes={half}", run_dir=b)
@@ -200,7 +201,8 @@ def _check_resume(tmp_path, overrides, half: int, full: int, every: int):
     assert_ok(rb)
     assert [int(r["episode"]) for r in read_eval(b)[1]][-1] >= half
     # the resumed invocation's own Hydra output dir is kept out of the repository
-    res = run_train(f"resume={b}", f"train.episodes={full}", run_dir=tmp_path / "resume_invocation")
+    res = run_train(*(overrides if repeat else ()), f"resume={b}", f"train.episodes={full}",
+                    run_dir=tmp_path / "resume_invocation")
     assert_ok(res)
     rows_a, rows_b = _rows_but_wall_time(a), _rows_but_wall_time(b)
     assert [int(r["episode"]) for r in rows_b] == [int(r["episode"]) for r in rows_a]
@@ -221,7 +223,7 @@ def test_resume_gives_identical_evaluations(tmp_path):
                  "agent.low.buffer_size=2000", "agent.high.batch_size=32", "agent.low.batch_size=32",
                  "agent.high.hidden=[32,32]", "agent.low.hidden=[32,32]", "agent.high.updates_per_episode=1",
                  "agent.low.updates_per_episode=1", "logger=none", "train.progress=none"]
-    rows = _check_resume(tmp_path, overrides, half=100, full=200, every=50)
+    rows = _check_resume(tmp_path, overrides, half=100, full=200, every=50, repeat=True)
     assert [int(r["episode"]) for r in rows] == [50, 100, 150, 200]
     # the low buffer wrapped around before the checkpoint: its write cursor was restored too
     assert int(rows[1]["low_buffer"]) == 2000
@@ -269,24 +271,14 @@ def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
 
 
 # --- bad configs fail fast --------------------------------------------------------------------
+#: what needs the program itself (Hydra's schema errors, the message path, the run dir clean-up);
+#: every key's bad value is checked in-process in tests/test_config.py
 BAD = {
-    "negative_horizon": (["lrgp.low_horizon=-1"], "lrgp.low_horizon"),
-    "unknown_estimator": (["lrgp.estimator=foo"], "lrgp.estimator"),
-    "unknown_test_retry": (["lrgp.test_retry=always"], "lrgp.test_retry"),
     "ddqn_on_pendulum": (["env=pendulum", "agent.low=ddqn"], "agent.low"),
-    "sac_on_minigrid": (["algo=sac"], "algo=sac"),
-    "sac_her_on_minigrid": (["algo=sac_her", "env=minigrid_fourrooms"], "algo=sac_her"),
-    "ddqn_on_pendulum_flat": (["algo=ddqn", "env=pendulum"], "algo=ddqn"),
     "wrong_key": (["foo=1"], "foo"),
     "wrong_nested_key": (["train.foo=1"], "train.foo"),
     "wrong_type": (["train.episodes=abc"], "train.episodes"),
     "unknown_env": (["env.name=nope"], "env.name"),
-    "invalid_size": (["env.size=1"], "env.size"),
-    "sac_alpha_zero": (["agent.high.alpha=0"], "agent.high.alpha"),
-    "bad_linear_points": (["exploration.schedule=linear", "exploration.points=[[0,1],[10]]"], "exploration.points"),
-    "positive_penalty": (["lrgp.penalty=5"], "lrgp.penalty"),
-    "stop_at_success_above_one": (["train.stop_at_success=1.5"], "train.stop_at_success"),
-    "stop_at_success_without_evaluations": (["train.stop_at_success=0.9", "eval.every=0"], "train.stop_at_success"),
     "algorithm_without_algo_group": (["algorithm=ddqn"], "her.enabled"),
     **({} if torch.cuda.is_available() else {"cuda_without_cuda": (["device=cuda"], "device")}),
     **({} if __import__("importlib").util.find_spec("wandb") else {"wandb_not_installed": (["logger=wandb"], "logger.backend")}),
@@ -349,6 +341,38 @@ def test_resume_rejects_overrides_of_what_the_run_was_trained_with(tmp_path):
     cfg = OmegaConf.create({"resume": str(run)})
     merged, run_dir = resolve_resume(cfg, "ignored", ["train.episodes=99", "eval.every=10", "threads=2"])
     assert merged.train.episodes == 99 and merged.eval.every == 10 and run_dir == str(run)
-    for override in ("seed=3", "env.size=9", "eval.episodes=20", "train.num_envs=2", "agent.low.hidden=[64]"):
+    for override in ("seed=3", "env.size=9", "eval.episodes=20", "train.num_envs=2", "agent.low.hidden=[64]",
+                     "algo=sac"):
         with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):
             resolve_resume(cfg, "ignored", [override])
+    # the original command repeated (values equal to the saved ones, groups included) is accepted
+    merged, _ = resolve_resume(cfg, "ignored", ["seed=0", "algo=lrgp", "train.episodes=99"])
+    assert merged.seed == 0 and merged.train.episodes == 99
+
+
+# --- checkpoints by time -------------------------------------------------------------------------
+@pytest.mark.parametrize("minutes,expect_periodic", [(1e-7, True), (0.0, False)])
+def test_checkpoints_are_written_by_time(tmp_path, monkeypatch, minutes, expect_periodic):
+    """``train.checkpoint_minutes``: a checkpoint whenever that much time passed since the last one
+    (here: after every collected batch), whatever ``train.checkpoint_every`` says (0: off); with 0
+    minutes only the final checkpoint is written."""
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.training import loop
+
+    saved = []
+    real = loop.save_atomic
+    monkeypatch.setattr(loop, "save_atomic", lambda obj, path: (saved.append(obj["episode"]), real(obj, path)))
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[*GRID, "train.episodes=12", "train.num_envs=4", "eval.every=0",
+                                           "eval.episodes=2", "train.checkpoint_every=0",
+                                           f"train.checkpoint_minutes={minutes}", *SMALL])
+    validate_all(cfg)
+    loop.train(cfg, tmp_path)
+    assert (tmp_path / "checkpoints" / "last.pt").is_file()
+    if expect_periodic:
+        assert len(saved) >= 3 and saved == sorted(saved) and saved[0] < 12, saved
+    else:
+        assert saved == [12]

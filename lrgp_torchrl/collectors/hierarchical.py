@@ -34,6 +34,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import BaseCollector
 
+from ..choices import RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES
 from ..data.high_level import batched_high_level_transitions, penalty_transitions
 from ..data.reachability import run_reachable_pairs
 from ..envs.base import GoalEnv
@@ -43,8 +44,6 @@ from .goal_stack import GoalStack
 __all__ = ["HierarchicalCollector", "EPISODE_STATS"]
 
 #: per-episode statistics the collector yields (one row per finished episode)
-#: evaluation rules for retrying a penalised proposal with noise (``test_retry``)
-TEST_RETRY_RULES = ("not_allowed", "penalised")
 EPISODE_STATS = ("success", "proposals", "steps", "runs", "run_successes", "max_proposals", "stuck", "time_limit")
 
 
@@ -73,6 +72,10 @@ class HierarchicalCollector(BaseCollector):
             (never-visited goals only, the thesis's text and the author's code) or ``"penalised"``
             (also a proposal equal to the top goal or already achieved, which a deterministic
             policy would otherwise repeat until Hh runs out).
+        retry_noise: evaluation only: how the retried proposal is drawn: ``"uniform"`` (the
+            author's noise around the greedy proposal: a cell in {-1, 0, 1} per dimension, or one
+            tolerance on continuous spaces) or ``"policy"`` (a proposal of the high agent's
+            exploration policy: SAC's own sample, TD3/DDPG's noisy action).
         episodes_per_batch: the iterator yields once at least this many episodes finished.
         total_episodes: stop after this many episodes (-1: never).
         reset_finished: reset finished envs in place (training); False runs each env once.
@@ -98,6 +101,7 @@ class HierarchicalCollector(BaseCollector):
         one_run_pairs: bool = True,
         penalty: float | None = None,
         test_retry: str = "not_allowed",
+        retry_noise: str = "uniform",
         episodes_per_batch: int = 1,
         total_episodes: int = -1,
         reset_finished: bool = True,
@@ -108,10 +112,12 @@ class HierarchicalCollector(BaseCollector):
             raise ValueError(f"HierarchicalCollector needs an env with batch_size [B], got {tuple(env.batch_size)}")
         if low_horizon < 1 or high_horizon < 1:
             raise ValueError(f"horizons must be >= 1, got low_horizon={low_horizon}, high_horizon={high_horizon}")
-        if run_limit not in ("actions", "forward"):
-            raise ValueError(f"run_limit must be 'actions' or 'forward', got {run_limit!r}")
+        if run_limit not in RUN_LIMITS:
+            raise ValueError(f"run_limit must be one of {RUN_LIMITS}, got {run_limit!r}")
         if test_retry not in TEST_RETRY_RULES:
             raise ValueError(f"test_retry must be one of {TEST_RETRY_RULES}, got {test_retry!r}")
+        if retry_noise not in RETRY_NOISE:
+            raise ValueError(f"retry_noise must be one of {RETRY_NOISE}, got {retry_noise!r}")
         if run_limit == "forward" and env.forward_action is None:
             raise ValueError(f"run_limit='forward' needs an env with a forward action; {type(env).__name__} has none")
         self.trajs_per_batch = None
@@ -123,7 +129,7 @@ class HierarchicalCollector(BaseCollector):
         self.low_buffer, self.high_buffer, self.her = low_buffer, high_buffer, her
         self.estimator, self.one_run_pairs = estimator, one_run_pairs
         self.penalty = float(-(high_horizon + 1) if penalty is None else penalty)
-        self.test_retry = test_retry
+        self.test_retry, self.retry_noise = test_retry, retry_noise
         self.episodes_per_batch, self.total_episodes = episodes_per_batch, total_episodes
         self.reset_finished = reset_finished
         #: epsilon of the reachability and visited-goal look-ups (the thesis's epsilon-greedy True)
@@ -206,15 +212,17 @@ class HierarchicalCollector(BaseCollector):
             ask = ask & ~over
             if not bool(ask.any()):
                 continue
-            goal = self.high.propose(TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1]),
-                                     explore=self.train)
+            high_td = TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1])
+            goal = self.high.propose(high_td, explore=self.train)
             non_finite = ask & ~torch.isfinite(goal).all(-1)
             if bool(non_finite.any()):  # NaN would pass every penalty check unseen
                 bad_goals = goal[non_finite][:3].tolist()
                 raise RuntimeError(f"the high level proposed a non-finite goal (e.g. {bad_goals}): its network "
                                    "or the observation it was given holds NaN or inf")
-            if not self.train:
+            if not self.train and self.retry_noise == "uniform":
                 goal = torch.where(s["noise"].unsqueeze(-1), self._noisy(goal), goal)
+            elif not self.train and bool((ask & s["noise"]).any()):
+                goal = torch.where(s["noise"].unsqueeze(-1), self.high.propose(high_td, explore=True), goal)
             same_as_top = self.goal_achieved(goal, top)
             achieved_now = self.goal_achieved(ag, goal)
             allowed = (self.visited_goals.query(goal, epsilon=eps, generator=self.generator)

@@ -60,11 +60,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from ._write_side import WriteSideTransform
+from ..choices import HER_STRATEGIES
 
 __all__ = ["her_relabel", "HindsightExperienceReplay", "HERTransform", "HER_STRATEGIES"]
 
 #: goal-selection strategies (Andrychowicz et al. 2017; SB3's names)
-HER_STRATEGIES = ("future", "final", "episode")
 
 GoalAchieved = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 

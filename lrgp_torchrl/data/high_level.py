@@ -40,6 +40,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from ._checks import check_counts
 from ._write_side import WriteSideTransform
+from ..choices import ESTIMATORS
 
 __all__ = [
     "ESTIMATORS",
@@ -50,7 +51,6 @@ __all__ = [
     "HighLevelTransitionsTransform",
 ]
 
-ESTIMATORS = ("monte_carlo", "bellman")
 
 
 def count_high_level_transitions(n_runs: int, one_run_pairs: bool = True) -> int:

@@ -1,12 +1,29 @@
 """Goal-conditioned networks, agents (TensorDict actors with stock TorchRL losses), the epsilon
-schedule and the high agent's goal proposer."""
-from .agents import ALGORITHMS, CONTINUOUS_ALGORITHMS, DISCRETE_ALGORITHMS, Agent, make_agent
-from .exploration import EpsilonSchedule
-from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
-from .proposer import GoalProposer, action_spec_for, make_high_agent
+schedule and the high agent's goal proposer.
 
-__all__ = [
-    "ALGORITHMS", "CONTINUOUS_ALGORITHMS", "DISCRETE_ALGORITHMS", "Agent", "make_agent",
-    "EpsilonSchedule", "GoalConditionedMLP", "ScaledTanh", "bounds_of",
-    "GoalProposer", "action_spec_for", "make_high_agent",
-]
+The names are imported on first use (PEP 562), so that the torch-free epsilon schedule can be
+imported by config validation without loading torch."""
+from __future__ import annotations
+
+import importlib
+
+_HOME = {
+    "ALGORITHMS": "agents", "CONTINUOUS_ALGORITHMS": "agents", "DISCRETE_ALGORITHMS": "agents", "Agent": "agents",
+    "make_agent": "agents", "EpsilonSchedule": "exploration", "GoalConditionedMLP": "networks",
+    "ScaledTanh": "networks", "bounds_of": "networks", "GoalProposer": "proposer", "action_spec_for": "proposer",
+    "make_high_agent": "proposer",
+}
+
+__all__ = list(_HOME)
+
+
+def __getattr__(name):
+    if name in _HOME:
+        value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -33,6 +33,7 @@ limit (8 per code object; TD3 needs two per agent) the extra ones silently run e
 """
 from __future__ import annotations
 
+import logging
 from typing import Sequence
 
 import torch
@@ -45,14 +46,14 @@ from torchrl.modules import (Actor, AdditiveGaussianModule, EGreedyModule, Proba
                              TanhNormal, ValueOperator)
 from torchrl.objectives import DDPGLoss, DQNLoss, SACLoss, SoftUpdate, TD3Loss
 
-from .fused import fused_update
+from ..choices import AGENT_ALGORITHMS as ALGORITHMS
+from ..choices import CONTINUOUS_ACTION_AGENTS as CONTINUOUS_ALGORITHMS
+from ..choices import DISCRETE_ACTION_AGENTS as DISCRETE_ALGORITHMS
+from .fused import fused_update, unsupported_reason
 from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
 
 __all__ = ["Agent", "make_agent", "ALGORITHMS", "DISCRETE_ALGORITHMS", "CONTINUOUS_ALGORITHMS"]
 
-DISCRETE_ALGORITHMS = ("ddqn",)
-CONTINUOUS_ALGORITHMS = ("sac", "td3", "ddpg")
-ALGORITHMS = DISCRETE_ALGORITHMS + CONTINUOUS_ALGORITHMS
 
 OBS_KEYS = ["observation", "desired_goal"]
 
@@ -102,7 +103,7 @@ class Agent(nn.Module):
         self.foreach_target_update = foreach_target_update
         self._foreach = self._foreach_lists() if foreach_target_update else None
         # with compile, the fused arithmetic is what gets compiled (the stock loss if not fused)
-        self._fused = fused_update(loss_module, compile=compile) if fused else None
+        self._fused = _fused_or_none(loss_module, compile, name) if fused else None
         # acting through the fused networks too: same networks, same random draws as the stock
         # policy modules, without their TensorDict and distribution machinery (per env step)
         self._fast_act = self._fused is not None and (algorithm == "sac" or isinstance(action_spec, Categorical))
@@ -244,6 +245,25 @@ class Agent(nn.Module):
 
     def extra_repr(self) -> str:
         return f"name={self.name!r}, algorithm={self.algorithm!r}, update_count={self.update_count}"
+
+
+_logged_fallbacks: set = set()
+
+
+def _fused_or_none(loss, compile, name: str):
+    """The fused update of ``loss``, or None (the stock loss) where it does not apply, logged
+    once per reason and process."""
+    reason = unsupported_reason(loss)
+    if reason is None:
+        return fused_update(loss, compile=compile)
+    if reason not in _logged_fallbacks:
+        _logged_fallbacks.add(reason)
+        # TD3 and DDPG have no fused update by design: say so quietly; a DQN/SAC setting loudly
+        level = logging.WARNING if isinstance(loss, (DQNLoss, SACLoss)) else logging.INFO
+        logging.getLogger("lrgp_torchrl").log(
+            level, "agent %r: the fused update does not handle %s; running the stock %s", name, reason,
+            type(loss).__name__)
+    return None
 
 
 # --- factory -----------------------------------------------------------------------------------

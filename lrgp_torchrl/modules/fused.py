@@ -1,5 +1,5 @@
 """Fused update arithmetic for the stock ``DQNLoss(double_dqn=True)`` and ``SACLoss`` (thesis
-Appendix A settings: l2 critic loss, fixed alpha, one-step TD targets on ``terminated``).
+Appendix A settings: l2 critic loss, fixed or learned alpha, one-step TD targets on ``terminated``).
 
 Why this exists: LRGP's 10 updates per training episode (5 per level, batch 256, 4 x 128 MLPs) are
 most of its wall-clock time, and on a CPU most of a stock update is per-op overhead, not
@@ -28,7 +28,8 @@ gradients out, no side effects) runs under ``torch.compile`` (:func:`_maybe_comp
 
 Supported: a :class:`~lrgp_torchrl.modules.networks.GoalConditionedMLP` with ReLU activations
 behind each network, as :func:`~lrgp_torchrl.modules.agents.make_agent` builds them;
-:func:`fused_update` returns ``None`` for anything else (the agent then runs the stock loss).
+:func:`fused_update` raises for anything else, naming the setting (:func:`unsupported_reason`), and
+an agent then runs the stock loss, saying so once in the log.
 """
 from __future__ import annotations
 
@@ -45,7 +46,7 @@ from torchrl.objectives import DQNLoss, SACLoss
 
 from .networks import GoalConditionedMLP
 
-__all__ = ["fused_update", "FusedDDQN", "FusedSAC"]
+__all__ = ["fused_update", "unsupported_reason", "FusedDDQN", "FusedSAC"]
 
 
 def _mlp_of(module: nn.Module) -> GoalConditionedMLP | None:
@@ -214,12 +215,15 @@ class FusedDDQN:
 
 
 class FusedSAC:
-    """SAC's losses (``SACLoss`` v2 with a fixed alpha and an l2 critic loss, thesis Table A.2):
+    """SAC's losses (``SACLoss`` v2 with an l2 critic loss, thesis Table A.2):
 
     - critics: ``sum_i (Q_i(s, a) - y)^2`` averaged, ``y = r + gamma (1 - terminated)
       (min_i Q_target_i(s', a') - alpha log pi(a'|s'))``, ``a' ~ pi(.|s')``;
     - actor: ``alpha log pi(a~|s) - min_i Q_i(s, a~)`` averaged, ``a~ ~ pi(.|s)`` reparameterised,
       the critics' parameters detached;
+    - with a learned alpha (``fixed_alpha=False``, SAC's automatic entropy tuning): ``-log(alpha)
+      (log pi(a~|s) + target_entropy)`` averaged, the log-probability detached, whose gradient
+      ``-(mean log pi + target_entropy)`` is written into ``log_alpha.grad``;
 
     with the stock actor's distribution: ``NormalParamExtractor``'s biased softplus scale and a
     ``TanhNormal`` (safe tanh) mapped onto the action box.
@@ -237,6 +241,7 @@ class FusedSAC:
         self.loc = (high + low) / 2
         self.half = (high - low) / 2
         self.log_half_sum = float(torch.log(self.half).sum())
+        self.learn_alpha = not loss.fixed_alpha
         self.refresh()
 
     def refresh(self):
@@ -282,16 +287,30 @@ class FusedSAC:
         # the stock loss draws the next-state actions first, then the actor's
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
+        log_alpha = self.loss.log_alpha
         with torch.no_grad():
+            alpha = log_alpha.detach().exp()
             losses, critic_grads, actor_grads = self._compute(
-                obs, nobs, action, reward, terminated, next_noise, noise, self.loss.log_alpha.detach().exp(),
+                obs, nobs, action, reward, terminated, next_noise, noise, alpha,
                 self.loss.value_estimator.gamma, with_actor)
         if actor_grads is not None:
             _set_grads(self.actor[0], actor_grads)
         _set_grads(self.critic[0], critic_grads)
-        losses = TensorDict(loss_actor=losses[0], loss_qvalue=losses[1], entropy=losses[2])
-        total = losses["loss_qvalue"] + losses["loss_actor"] if with_actor else losses["loss_qvalue"]
-        return losses, total
+        out = TensorDict(loss_actor=losses[0], loss_qvalue=losses[1], entropy=losses[2], alpha=alpha)
+        total = out["loss_qvalue"] + out["loss_actor"] if with_actor else out["loss_qvalue"]
+        if self.learn_alpha:
+            # SACLoss._alpha_loss: -log_alpha (log pi + target_entropy), log pi detached; the stock
+            # total includes it whether or not the actor steps
+            gap = self.loss.target_entropy - losses[2]  # mean(log pi) + target_entropy (entropy = -mean log pi)
+            loss_alpha = (-log_alpha.detach() * gap).reshape(())
+            out.set("loss_alpha", loss_alpha)
+            total = total + loss_alpha
+            grad = (-gap).reshape(log_alpha.shape).to(log_alpha.dtype)
+            if log_alpha.grad is None:
+                log_alpha.grad = grad.clone()
+            else:
+                log_alpha.grad.add_(grad)
+        return out, total
 
     def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: torch.Tensor,
                        with_actor: bool):
@@ -345,27 +364,64 @@ def _maybe_compile(fn, compile: bool | dict):
     return torch.compile(fn, **kwargs)
 
 
-def fused_update(loss, compile: bool | dict = False) -> FusedDDQN | FusedSAC | None:
-    """The fused update for a stock loss module if it is one :func:`make_agent` builds with the
-    thesis's settings (``DQNLoss`` double DQN or ``SACLoss`` v2 fixed alpha, l2, TD(0), plain
-    ReLU ``GoalConditionedMLP`` networks), else ``None``. ``compile``: ``torch.compile`` its
-    arithmetic (a dict: keyword arguments of ``torch.compile``)."""
+def unsupported_reason(loss) -> str | None:
+    """Why :func:`fused_update` cannot compute ``loss``'s update (the setting at fault, named),
+    or None if it can: ``DQNLoss`` double DQN or ``SACLoss`` v2 (fixed alpha, or learned without
+    alpha bounds) with an l2 loss, TD(0) targets, mean reduction, the default tensor keys, no
+    prioritised weights, and plain ReLU ``GoalConditionedMLP`` networks, as :func:`make_agent`
+    builds them."""
     from torchrl.objectives.value import TD0Estimator
 
-    if not isinstance(getattr(loss, "_value_estimator", None), TD0Estimator) or loss.loss_function != "l2":
-        return None
-    if isinstance(loss, DQNLoss) and loss.double_dqn and loss.action_space in ("categorical", "one_hot", "one-hot"):
+    name = type(loss).__name__
+    if not isinstance(loss, (DQNLoss, SACLoss)):
+        return f"{name} (only DQNLoss and SACLoss have a fused update)"
+    if not isinstance(getattr(loss, "_value_estimator", None), TD0Estimator):
+        return f"value estimator {type(getattr(loss, '_value_estimator', None)).__name__} (needs TD0)"
+    if loss.loss_function != "l2":
+        return f"loss_function={loss.loss_function!r} (needs 'l2')"
+    if getattr(loss, "reduction", "mean") != "mean":
+        return f"reduction={loss.reduction!r} (needs 'mean')"
+    if getattr(loss, "use_prioritized_weights", False) not in (False, "auto"):
+        return "use_prioritized_weights (needs uniform weights)"
+    defaults = type(loss.tensor_keys)()
+    changed = [k for k in vars(defaults) if getattr(loss.tensor_keys, k) != getattr(defaults, k)]
+    if changed:
+        return f"custom tensor_keys {changed} (the fused update reads the default keys)"
+    if isinstance(loss, DQNLoss):
+        if not loss.double_dqn:
+            return "double_dqn=False (needs double DQN)"
+        if loss.action_space not in ("categorical", "one_hot", "one-hot"):
+            return f"action_space={loss.action_space!r} (needs categorical or one-hot)"
         mlp = _mlp_of(loss.value_network)
-        return FusedDDQN(loss, compile) if mlp is not None and _plain_relu_mlp(mlp) else None
-    if isinstance(loss, SACLoss) and loss._version == 2 and loss.fixed_alpha and not loss.skip_done_states:
-        mlps = [_mlp_of(loss.actor_network), _mlp_of(loss.qvalue_network)]
-        if any(m is None or not _plain_relu_mlp(m) for m in mlps):
-            return None
-        head = loss.actor_network.module[-1]
-        kwargs = getattr(head, "distribution_kwargs", {})
-        extractors = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
-        if (getattr(head, "distribution_class", None) is not TanhNormal or set(kwargs) != {"low", "high"}
-                or len(extractors) != 1 or not isinstance(extractors[0].scale_mapping, biased_softplus)):
-            return None
-        return FusedSAC(loss, compile)
+        if mlp is None or not _plain_relu_mlp(mlp):
+            return "a value network that is not one plain ReLU GoalConditionedMLP"
+        return None
+    if loss._version != 2:
+        return "SACLoss v1 (a value network; needs v2)"
+    if loss.skip_done_states:
+        return "skip_done_states=True"
+    if not loss.fixed_alpha and (loss.min_log_alpha is not None or loss.max_log_alpha is not None):
+        return "min_alpha/max_alpha bounds on a learned alpha"
+    if any(m is None or not _plain_relu_mlp(m) for m in (_mlp_of(loss.actor_network), _mlp_of(loss.qvalue_network))):
+        return "an actor or critic that is not one plain ReLU GoalConditionedMLP"
+    head = loss.actor_network.module[-1]
+    kwargs = getattr(head, "distribution_kwargs", {})
+    extractors = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
+    if (getattr(head, "distribution_class", None) is not TanhNormal or set(kwargs) != {"low", "high"}
+            or len(extractors) != 1 or not isinstance(extractors[0].scale_mapping, biased_softplus)):
+        return "an actor other than a biased-softplus TanhNormal on a box"
     return None
+
+
+def fused_update(loss, compile: bool | dict = False) -> FusedDDQN | FusedSAC:
+    """The fused update for a stock loss module :func:`make_agent` builds (see
+    :func:`unsupported_reason` for what is covered). ``compile``: ``torch.compile`` its arithmetic
+    (a dict: keyword arguments of ``torch.compile``).
+
+    Raises:
+        ValueError: naming the setting it does not handle (it would compute a wrong update).
+    """
+    reason = unsupported_reason(loss)
+    if reason is not None:
+        raise ValueError(f"fused_update does not handle {reason}; use the stock loss module (fused=False)")
+    return FusedDDQN(loss, compile) if isinstance(loss, DQNLoss) else FusedSAC(loss, compile)

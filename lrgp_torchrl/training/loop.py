@@ -81,7 +81,8 @@ class LRGPLearner(_Learner):
             low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
         self.eval_collector = HierarchicalCollector(
             self.eval_env, self.proposer, self.low, self.reachability, self.visited, train=False,
-            reset_finished=False, seed=seed + 3, test_retry=lc.test_retry, **common)
+            reset_finished=False, seed=seed + 3, test_retry=lc.test_retry,
+            retry_noise=lc.retry_noise, **common)
 
     def set_episode(self, episode: int):
         """The epsilon of Figure A.1 for this episode: the low agent's exploration, a DDQN high
@@ -305,7 +306,10 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                     logger.log_scalar(f"eval/{k}", float(v), step=episode)
         return row
 
+    last_checkpoint = [time.perf_counter()]
+
     def checkpoint():
+        last_checkpoint[0] = time.perf_counter()
         save_atomic({"episode": episode, "wall_time_s": wall(), "curve": curve, "rng": rng_state(),
                      "updates": learner.updates, "last_eval": last_eval,
                      "learner": learner.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True)},
@@ -340,7 +344,9 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                         logger.log_scalar(f"train/{k}", float(v), step=episode)
             progress.update(episode, train_success=sum(recent) / len(recent),
                             test_success=last_eval.get("success_rate", float("nan")))
-            if _due(prev, episode, cfg.train.checkpoint_every):
+            minutes = float(cfg.train.checkpoint_minutes)
+            if _due(prev, episode, cfg.train.checkpoint_every) or (
+                    minutes > 0 and time.perf_counter() - last_checkpoint[0] >= 60 * minutes):
                 checkpoint()
             target = cfg.train.stop_at_success
             stopped = (target is not None and last_eval.get("episode") == episode

@@ -1,5 +1,6 @@
-"""Progress output for long runs: a one-line bar on a terminal, plain lines otherwise, and the
-same lines, time-stamped, appended to the run's ``train.log``."""
+"""Progress output for long runs: a tqdm bar on a terminal (episodes, elapsed and remaining
+time, episodes/s and the latest metrics), plain lines otherwise, and the same lines,
+time-stamped, appended to the run's ``train.log``."""
 from __future__ import annotations
 
 import sys
@@ -7,13 +8,24 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "format_duration"]
+
+
+def format_duration(seconds: float) -> str:
+    """``h:mm:ss`` (or ``m:ss`` under an hour), ``?`` when unknown."""
+    if seconds != seconds or seconds == float("inf") or seconds < 0:
+        return "?"
+    s = int(round(seconds))
+    h, rem = divmod(s, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
 class Progress:
     """``update(episode, **metrics)``; ``mode`` "auto" picks "bar" on a tty, else "lines"; "none"
     prints nothing. ``log_file``: a file that receives a line every ``every`` episodes whatever
-    the mode (appended: a resumed run continues its log)."""
+    the mode (appended: a resumed run continues its log). Each line gives the elapsed time of this
+    process and the estimated time left at its rate so far."""
 
     def __init__(self, total: int, mode: str = "auto", every: int = 50, stream=None, start_episode: int = 0,
                  log_file: str | Path | None = None):
@@ -24,6 +36,13 @@ class Progress:
         self.t0, self.start = time.perf_counter(), start_episode
         self._last_line = start_episode
         self.log_file = Path(log_file) if log_file is not None else None
+        self._bar = None
+        if self.mode == "bar":
+            # tqdm: the standard bar (elapsed, remaining, rate), one line redrawn in place
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=total, initial=start_episode, file=self.stream, unit="ep", dynamic_ncols=True,
+                             smoothing=0.05)
 
     def log(self, line: str):
         """Append ``line`` to the log file (if any), with the date and time."""
@@ -32,24 +51,25 @@ class Progress:
                 f.write(f"[{datetime.now().isoformat(sep=' ', timespec='seconds')}] {line}\n")
 
     def update(self, episode: int, **metrics):
-        rate = (episode - self.start) / max(time.perf_counter() - self.t0, 1e-9)
+        elapsed = time.perf_counter() - self.t0
+        done = episode - self.start
+        rate = done / max(elapsed, 1e-9)
+        left = (self.total - episode) / rate if done > 0 else float("nan")
         text = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
-        line = f"episode {episode}/{self.total} {rate:.1f} ep/s {text}"
+        line = (f"episode {episode}/{self.total} {rate:.1f} ep/s elapsed {format_duration(elapsed)} "
+                f"left {format_duration(left)} {text}")
         due = episode - self._last_line >= self.every or episode >= self.total
         if due:
             self._last_line = episode
             self.log(line)
-        if self.mode == "bar":
-            width = 30
-            filled = int(width * episode / max(self.total, 1))
-            self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {episode}/{self.total} "
-                              f"{rate:.1f} ep/s {text}\033[K")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.set_postfix_str(text, refresh=False)
+            self._bar.update(episode - self._bar.n)
         elif self.mode == "lines" and due:
             self.stream.write(line + "\n")
             self.stream.flush()
 
     def close(self):
-        if self.mode == "bar":
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None

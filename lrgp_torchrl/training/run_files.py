@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 from .checkpoint import save_atomic  # noqa: F401  (re-exported for callers writing run files)
+from ..config import missing_logger_package  # noqa: F401  (its home: config validation)
 from .metrics import EVAL_COLUMNS
 
 __all__ = ["EvalCSV", "write_summary", "make_logger"]
@@ -64,18 +65,6 @@ def write_summary(path: str | os.PathLike, summary: dict) -> None:
     clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()}
     tmp.write_text(json.dumps(clean, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
-
-
-def missing_logger_package(backend: str) -> str | None:
-    """What to install for a logger backend whose package (tensorboard, wandb: optional extras of
-    the same name) is missing; None if nothing is."""
-    if backend not in ("tensorboard", "wandb"):
-        return None
-    import importlib.util
-
-    if importlib.util.find_spec(backend) is not None:
-        return None
-    return f"{backend!r} is not installed: pip install -e '.[{backend}]', or use logger=csv"
 
 
 def make_logger(backend: str, run_dir: str | os.PathLike, name: str, project: str = "lrgp_torchrl", **kwargs):

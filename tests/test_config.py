@@ -1,0 +1,111 @@
+"""Config validation in-process: every documented key's bad value is refused by
+``validate`` / ``validate_all`` with a ConfigError naming the key, before anything is built;
+validation imports no torch (a typo answers before torch loads)."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from lrgp_torchrl.config import ConfigError, register_configs, validate, validate_all
+
+REPO = Path(__file__).resolve().parents[1]
+register_configs()
+
+
+def composed(*overrides):
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return compose("config", overrides=list(overrides), return_hydra_config=False)
+
+
+#: name -> (overrides, the key the error must name)
+BAD_VALUES = {
+    "device": (["device=tpu"], "device"),
+    "threads": (["threads=0"], "threads"),
+    "train.episodes": (["train.episodes=0"], "train.episodes"),
+    "train.num_envs": (["train.num_envs=0"], "train.num_envs"),
+    "train.checkpoint_every": (["train.checkpoint_every=-1"], "train.checkpoint_every"),
+    "train.checkpoint_minutes": (["train.checkpoint_minutes=-1"], "train.checkpoint_minutes"),
+    "train.progress": (["train.progress=fancy"], "train.progress"),
+    "train.log_every": (["train.log_every=0"], "train.log_every"),
+    "train.stop_at_success": (["train.stop_at_success=0"], "train.stop_at_success"),
+    "eval.every": (["eval.every=-5"], "eval.every"),
+    "eval.episodes": (["eval.episodes=0"], "eval.episodes"),
+    "exploration.schedule": (["exploration.schedule=cosine"], "exploration.schedule"),
+    "exploration.start": (["exploration.start=1.5"], "exploration.start"),
+    "exploration.end": (["exploration.end=-0.1"], "exploration.end"),
+    "exploration.decay": (["exploration.decay=0"], "exploration.decay"),
+    "exploration.points": (["exploration.schedule=linear", "exploration.points=[[0,1],[10]]"], "exploration.points"),
+    "logger.backend": (["logger.backend=mlflow"], "logger.backend"),
+    **{f"agent.{lvl}.{k}": ([f"agent.{lvl}.{k}={v}"], f"agent.{lvl}.{k}")
+       for lvl in ("high", "low")
+       for k, v in (("algorithm", "ppo"), ("gamma", "1.5"), ("tau", "0"), ("lr", "0"), ("buffer_size", "0"),
+                    ("batch_size", "0"), ("updates_per_episode", "-1"), ("hidden", "[]"))},
+    "agent.high.alpha": (["agent.high.alpha=0"], "agent.high.alpha"),
+    "agent.low.alpha": (["env=pendulum", "agent.low.alpha=-1"], "agent.low.alpha"),
+    "agent.low.hidden_zero": (["agent.low.hidden=[0,4]"], "agent.low.hidden"),
+    "her.strategy": (["her.strategy=past"], "her.strategy"),
+    "her.n_relabel": (["her.n_relabel=0"], "her.n_relabel"),
+    "lrgp.low_horizon": (["lrgp.low_horizon=0"], "lrgp.low_horizon"),
+    "lrgp.high_horizon": (["lrgp.high_horizon=-1"], "lrgp.high_horizon"),
+    "lrgp.run_limit": (["lrgp.run_limit=steps"], "lrgp.run_limit"),
+    "lrgp.estimator": (["lrgp.estimator=td"], "lrgp.estimator"),
+    "lrgp.reachability": (["lrgp.reachability=oracle"], "lrgp.reachability"),
+    "lrgp.reachability_capacity": (["lrgp.reachability_capacity=0"], "lrgp.reachability_capacity"),
+    "lrgp.reachability_updates": (["lrgp.reachability_updates=-1"], "lrgp.reachability_updates"),
+    "lrgp.penalty": (["lrgp.penalty=1"], "lrgp.penalty"),
+    "lrgp.test_retry": (["lrgp.test_retry=always"], "lrgp.test_retry"),
+    "lrgp.retry_noise": (["lrgp.retry_noise=gaussian"], "lrgp.retry_noise"),
+    "env.name": (["env.name=nope"], "env.name"),
+    "env.size": (["env.size=1"], "env.size"),
+    "env.size_on_pendulum": (["env=pendulum", "env.size=7"], "env.size"),
+    "env.max_steps": (["env.max_steps=0"], "env.max_steps"),
+    "env.low_horizon": (["env.low_horizon=0"], "lrgp.low_horizon"),
+    "env.gamma": (["env.gamma=2"], "agent.low.gamma"),
+    "env.episodes": (["env.episodes=0"], "train.episodes"),
+    # combinations the env rules out, caught without building it
+    "forward_run_limit_on_pendulum": (["env=pendulum", "lrgp.run_limit=forward"], "lrgp.run_limit"),
+    "ddqn_low_on_pendulum": (["env=pendulum", "agent.low=ddqn"], "agent.low.algorithm"),
+    "ddqn_high_on_pendulum": (["env=pendulum", "agent.high=ddqn"], "agent.high.algorithm"),
+    "sac_on_minigrid": (["algo=sac"], "algorithm"),
+    "ddqn_her_on_pendulum": (["algo=ddqn_her", "env=pendulum"], "algorithm"),
+    "her_contradicts_algo": (["algo=sac_her", "env=pendulum", "her.enabled=false"], "her.enabled"),
+    "flat_agent_not_the_algo": (["algo=sac", "env=pendulum", "agent.low.algorithm=td3"], "agent.low.algorithm"),
+}
+
+
+@pytest.mark.parametrize("name", list(BAD_VALUES))
+def test_every_bad_value_is_refused_naming_its_key(name):
+    overrides, key = BAD_VALUES[name]
+    cfg = composed(*overrides)
+    with pytest.raises(ConfigError) as info:
+        validate(cfg)
+    assert info.value.key == key or f"'{key}'" in str(info.value), str(info.value)
+
+
+def test_group_choice_contradicted_by_an_override_is_refused():
+    cfg = composed("agent.high=td3", "agent.high.algorithm=sac")
+    with pytest.raises(ConfigError, match="agent.high"):
+        validate(cfg, choices={"agent.high": "td3", "agent.low": "ddqn"})
+
+
+@pytest.mark.parametrize("overrides", [[], ["env=minigrid_fourrooms", "agent.high=td3"], ["env=pendulum"],
+                                       ["algo=sac_her", "env=pendulum"], ["algo=ddqn_her"]])
+def test_good_configs_pass(overrides):
+    validate_all(composed(*overrides))
+
+
+def test_a_bad_value_fails_before_torch_is_imported(tmp_path):
+    """The program's config check runs before torch is imported: ``-X importtime`` lists every
+    module imported, and torch is not among them."""
+    env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
+    res = subprocess.run([sys.executable, "-X", "importtime", "train.py", "env=pendulum", "lrgp.run_limit=forward",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2
+    assert "config error at 'lrgp.run_limit'" in res.stderr and "Traceback" not in res.stderr
+    imported = {line.rsplit("|", 1)[-1].strip() for line in res.stderr.splitlines() if line.startswith("import time")}
+    assert "hydra" in imported and "torch" not in imported and "torchrl" not in imported
+    assert not (tmp_path / "run").exists()
