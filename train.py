@@ -37,6 +37,10 @@ def main(cfg: DictConfig) -> float:
         print(f"error: {err}", file=sys.stderr)
         _discard_unused_run_dir(hc.runtime.output_dir)
         raise SystemExit(2)
+    if int(cfg.threads) == 0:
+        from lrgp_torchrl.utils import auto_threads
+
+        cfg.threads = auto_threads(_jobs_side_by_side(hc))
     from lrgp_torchrl.training.loop import train
 
     try:
@@ -49,6 +53,19 @@ def main(cfg: DictConfig) -> float:
     print(f"done: {summary['episodes']} episodes, test success {summary['success_rate']:.3f}, "
           f"{summary['wall_time_s']:.1f} s ({summary['episodes_per_s']:.1f} episodes/s); run dir {run_dir}")
     return float(summary["success_auc"])
+
+
+def _jobs_side_by_side(hc) -> int:
+    """How many runs of this invocation share the machine's cores: a multirun's parallel jobs
+    (``hydra.launcher.n_jobs`` of the joblib launcher; -1 is one per core), else 1."""
+    from hydra.types import RunMode
+
+    if hc.mode != RunMode.MULTIRUN:
+        return 1
+    n_jobs = hc.launcher.get("n_jobs", 1) if hc.launcher is not None else 1
+    if n_jobs is None or int(n_jobs) < 0:
+        return os.cpu_count() or 1
+    return max(1, int(n_jobs))
 
 
 def _discard_unused_run_dir(path: str) -> None:

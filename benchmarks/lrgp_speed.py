@@ -69,7 +69,7 @@ def main(argv=None):
         for B in args.B:
             rows.append(run(algo, args.env, B, args.episodes, args.overrides))
             print(f"done {algo} B={B}: {rows[-1]['s_per_episode'] * 1e3:.1f} ms/episode", file=sys.stderr)
-    # each run sets torch's threads from its config (`threads=N` among the overrides; default 1)
+    # each run sets torch's threads from its config (`threads=N` among the overrides; default 0: the usable cores)
     print(f"\n{args.env}, {args.episodes} training episodes per run, eval.every=50 eval.episodes=50, "
           f"overrides: {' '.join(args.overrides) or 'none'} (later ones win); {describe_machine()}\n")
     head = ["algo", "B", "threads", "s/episode", "env steps/s", "updates/s", "success", *[f"{k} ms/ep" for k in PHASES]]

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The measured runs behind docs/results.md, two at a time (2-core machine), each run single-threaded.
+# The measured runs behind docs/results.md, two at a time (2-core machine), each run single-threaded
+# (threads=1).
 #   bash benchmarks/reproduce.sh [OUT_DIR]        (default: runs/results)
 # Each line is one `python train.py ...` run; its eval.csv/summary.json/config.yaml land in OUT_DIR/<name>/.
 # ONLY=<regex> runs only the jobs whose name matches (e.g. ONLY='^high_' for the base-learner study);
@@ -20,7 +21,13 @@ jobs() {
   for s in 0 1 2; do
     echo "lrgp_fourrooms_b4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=4 seed=$s"
   done
-  echo "lrgp_pendulum_b16_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
+  # --- the goal Pendulum with the settings that work (env=pendulum, 2026-12-17; the Pendulum jobs
+  # below it ran the thesis's written settings, now env=pendulum_thesis): LRGP with and without the
+  # one-run pairs, and SAC+HER, 16 parallel episodes, evaluation every 32
+  echo "pendulum_lrgp_s0 env=pendulum train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_lrgp_runpairs_s0 env=pendulum env.one_run_pairs=true train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
+  echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
   # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*, pointmaze_sacher*) now give
   # different numbers; `git checkout d357e79` reproduces them.
@@ -60,18 +67,18 @@ jobs() {
     echo "ddqn_fourrooms_s$s algo=ddqn env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
     echo "ddqnher_fourrooms_s$s algo=ddqn_her env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
   done
-  echo "lrgp_pendulum_s0 env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
-  echo "sac_pendulum_s0 algo=sac env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
-  echo "sacher_pendulum_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0"
-  echo "lrgp_pendulum10k_s0 env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
-  echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum train.episodes=10000 train.num_envs=16 seed=0"
-  echo "sacher_pendulum_g098_s0 algo=sac_her env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.gamma=0.98"
+  echo "lrgp_pendulum_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
+  echo "sac_pendulum_s0 algo=sac env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum_s0 algo=sac_her env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
+  echo "lrgp_pendulum10k_s0 env=pendulum_thesis train.episodes=10000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum10k_s0 algo=sac_her env=pendulum_thesis train.episodes=10000 train.num_envs=16 seed=0"
+  echo "sacher_pendulum_g098_s0 algo=sac_her env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0 env.gamma=0.98"
   # ... with 1,000-step episodes (the thesis gives no time limit), thesis SAC and gamma 0.98 + learned alpha
   for a in sac sac_her; do
-    echo "${a/_/}_pendulum_ms1000_s0 algo=$a env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000"
-    echo "${a/_/}_pendulum_ms1000_g098_auto_s0 algo=$a env=pendulum train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000 env.gamma=0.98 agent.low.fixed_alpha=false"
+    echo "${a/_/}_pendulum_ms1000_s0 algo=$a env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000"
+    echo "${a/_/}_pendulum_ms1000_g098_auto_s0 algo=$a env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000 env.gamma=0.98 agent.low.fixed_alpha=false"
   done
-  echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
+  echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum_thesis train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
   # PointMaze UMaze through the gymnasium adapter (needs the .[robotics] extra; not a thesis env), SAC at
   # both levels with a learned low-level alpha
   echo "pointmaze_lrgp_auto_s0 env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
@@ -111,7 +118,7 @@ jobs() {
 run_one() {
   name=$1; shift
   [ -f "$OUT/$name/summary.json" ] && { echo "skip $name (done)"; return 0; }
-  python train.py "$@" logger=none train.progress=lines train.log_every=500 hydra.run.dir="$OUT/$name" \
+  python train.py "$@" threads=1 logger=none train.progress=lines train.log_every=500 hydra.run.dir="$OUT/$name" \
     > "$OUT/$name.log" 2>&1 && echo "done $name" || echo "FAILED $name (see $OUT/$name.log)"
 }
 export -f run_one; export OUT

@@ -14,7 +14,11 @@ Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_a
 - ``stock+compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch with autograd (no TensorDict, no loss module).
 
-Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]``
+Agents: ``ddqn``, ``sac`` (fixed alpha, the thesis's) and ``sac-learned-alpha`` (automatic entropy
+tuning, the continuous envs' default).
+
+Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]
+[--algorithms ddqn sac sac-learned-alpha]``
 """
 from __future__ import annotations
 
@@ -39,6 +43,8 @@ B, N = 256, 15
 OBS = Bounded(torch.zeros(3), torch.tensor([N - 1.0, N - 1.0, 3.0]), (3,))
 GOAL = Bounded(torch.zeros(2), torch.full((2,), N - 1.0), (2,))
 ACTIONS = {"ddqn": Categorical(3), "sac": Bounded(torch.zeros(2), torch.full((2,), float(N)), (2,))}
+#: agents benchmarked: name -> (make_agent algorithm, extra make_agent kwargs)
+AGENTS = {"ddqn": ("ddqn", {}), "sac": ("sac", {}), "sac-learned-alpha": ("sac", {"fixed_alpha": False})}
 
 
 def make_batch(algorithm: str, generator: torch.Generator) -> TensorDict:
@@ -151,13 +157,14 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--iters", type=int, default=50, help="updates per timed block")
     parser.add_argument("--rounds", type=int, default=5, help="timed blocks per setting (best is kept)")
-    parser.add_argument("--algorithms", nargs="+", default=["ddqn", "sac"])
+    parser.add_argument("--algorithms", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile settings (slow to build)")
     args = parser.parse_args(argv)
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
-        for algorithm in args.algorithms:
+        for name in args.algorithms:
+            algorithm, agent_kw = AGENTS[name]
             batch = make_batch(algorithm, torch.Generator().manual_seed(0))
             steps, build = {}, {}
             # compiled agents share one code object: start each group with dynamo's cache empty so
@@ -169,23 +176,24 @@ def main(argv=None):
                 if "compile" in setting and args.no_compile:
                     continue
                 torch.manual_seed(0)
-                agent = make_agent(algorithm, OBS, GOAL, ACTIONS[algorithm], **kw)
+                agent = make_agent(algorithm, OBS, GOAL, ACTIONS[algorithm], **agent_kw, **kw)
                 t0 = time.perf_counter()
                 for _ in range(3):  # warm-up (compiles)
                     agent.update(batch)
                 build[setting] = time.perf_counter() - t0
                 steps[setting] = (lambda a: lambda: a.update(batch))(agent)
-                print(f"  threads={threads} {algorithm} {setting}: warm-up {build[setting]:.1f} s", file=sys.stderr, flush=True)
+                print(f"  threads={threads} {name} {setting}: warm-up {build[setting]:.1f} s", file=sys.stderr, flush=True)
             torch.manual_seed(0)
-            steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
+            if not agent_kw:  # the raw arithmetic has a fixed alpha
+                steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
             for setting, ms in time_blocks(steps, args.iters, args.rounds).items():
-                rows.append((threads, algorithm, setting, ms, build[setting]))
+                rows.append((threads, name, setting, ms, build[setting]))
     print(f"\none update, batch {B}, hidden 4x128, {describe_machine()}, "
           f"best of {args.rounds} interleaved blocks of {args.iters}")
-    print(f"{'threads':>7} {'algo':>5} {'setting':>19} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
+    print(f"{'threads':>7} {'algo':>17} {'setting':>19} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
     stock = {(t, a): ms for t, a, s, ms, _ in rows if s == "stock"}
     for t, a, s, ms, b in rows:
-        print(f"{t:>7} {a:>5} {s:>19} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x {b:>10.1f}")
+        print(f"{t:>7} {a:>17} {s:>19} {ms:>10.3f} {stock[(t, a)] / ms:>8.2f}x {b:>10.1f}")
 
 
 if __name__ == "__main__":

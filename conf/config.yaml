@@ -14,12 +14,15 @@ defaults:
 seed: 0
 device: cpu
 resume: null
-# torch intra-op threads per run (1 is fastest for these small networks and lets sweeps run in parallel)
-threads: 1
+# torch intra-op threads per run; 0: the cores this process may use, shared out among the jobs a
+# launcher runs side by side (hydra/launcher=joblib_local with n_jobs=2 on 2 cores: 1 each)
+threads: 0
 
 train:
   episodes: ${env.episodes}
-  num_envs: 1
+  # parallel training episodes B (one batched env; docs/results.md: B = 16 learns as well per episode
+  # as B = 1 on Empty and FourRooms, and faster); the thesis's protocol is train.num_envs=1
+  num_envs: 16
   checkpoint_every: 1000
   # and whenever this many minutes passed since the last one (0: off): a killed run loses at most ~2 min
   checkpoint_minutes: 2.0

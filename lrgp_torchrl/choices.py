@@ -26,8 +26,9 @@ ESTIMATORS = ("monte_carlo", "bellman")
 REACHABILITY = ("table", "mlp")
 #: when a low-level run ends: Hl actions (thesis) or Hl forward moves within 2 Hl actions (author, MiniGrid)
 RUN_LIMITS = ("actions", "forward")
-#: evaluation: which penalised proposals make the next one a retry (Section 4.3.4)
-TEST_RETRY_RULES = ("not_allowed", "penalised")
+#: evaluation: which penalised proposals make the next one a retry (Section 4.3.4), or "direct": push
+#: only proposals the reachability function vouches for, else the low level pursues the top goal
+TEST_RETRY_RULES = ("not_allowed", "penalised", "direct")
 #: evaluation: how a retried proposal is drawn
 RETRY_NOISE = ("uniform", "policy")
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")

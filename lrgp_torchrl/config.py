@@ -48,6 +48,16 @@ class EnvConfig:
     high_horizon: int = 15
     run_limit: str = "actions"
     visited_goals: bool = False
+    #: network updates per training episode of each level's agent (the flat agent is the low one),
+    #: read by the agent.low / agent.high configs
+    low_updates_per_episode: int = 5
+    high_updates_per_episode: int = 5
+    #: SAC agents' alpha fixed at agent.*.alpha (thesis) or learned (automatic entropy tuning)
+    sac_fixed_alpha: bool = True
+    #: LRGP's one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1)) in the high-level expansion (read by algo/lrgp)
+    one_run_pairs: bool = True
+    #: LRGP's test-time rule for proposals (lrgp.test_retry, read by algo/lrgp)
+    test_retry: str = "not_allowed"
 
 
 @dataclass
@@ -99,7 +109,9 @@ class LRGPConfig:
     #: MLP reachability: classifier updates per episode
     reachability_updates: int = 5
     #: test episodes: "not_allowed" (thesis, author: only a never-visited proposal makes the next one
-    #: noisy) or "penalised" (any penalised proposal does, so a deterministic policy cannot repeat it)
+    #: noisy), "penalised" (any penalised proposal does, so a deterministic policy cannot repeat it) or
+    #: "direct" (push only proposals the reachability function vouches for; else the low level
+    #: pursues the top goal)
     test_retry: str = "not_allowed"
     #: test episodes: how a retried proposal is drawn: "uniform" (the author's noise around the greedy
     #: proposal) or "policy" (a sample of the high agent's exploration policy)
@@ -128,8 +140,8 @@ class ExplorationConfig:
 @dataclass
 class TrainConfig:
     episodes: int = 5000
-    #: parallel training episodes (B)
-    num_envs: int = 1
+    #: parallel training episodes (B); the thesis's protocol is 1
+    num_envs: int = 16
     checkpoint_every: int = 1000
     #: also checkpoint when this many minutes of training passed since the last checkpoint (0: off),
     #: so that a run killed at any moment loses at most about this much training
@@ -166,7 +178,8 @@ class Config:
     device: str = "cpu"
     #: a run directory to resume
     resume: Optional[str] = None
-    threads: int = 1
+    #: torch intra-op threads; 0: the usable cores, shared out among the jobs a launcher runs side by side
+    threads: int = 0
     env: EnvConfig = field(default_factory=EnvConfig)
     agent: AgentsConfig = field(default_factory=AgentsConfig)
     lrgp: LRGPConfig = field(default_factory=LRGPConfig)
@@ -235,6 +248,7 @@ def validate(cfg, choices: dict | None = None) -> None:
         _fail("env.size", f"must be >= 2, got {cfg.env.size}")
     if cfg.env.max_steps is not None:
         _positive("env.max_steps", cfg.env.max_steps)
+    _choice("env.test_retry", cfg.env.test_retry, TEST_RETRY_RULES)
     if not (cfg.device == "cpu" or str(cfg.device).startswith("cuda")):
         _fail("device", f"must be 'cpu' or 'cuda[:N]', got {cfg.device!r}")
     if str(cfg.device).startswith("cuda"):
@@ -243,7 +257,7 @@ def validate(cfg, choices: dict | None = None) -> None:
         if not torch.cuda.is_available():
             _fail("device", f"{cfg.device!r}, but this torch build or machine has no CUDA device "
                             f"(torch {torch.__version__}); use device=cpu")
-    _positive("threads", cfg.threads)
+    _positive("threads", cfg.threads, allow_zero=True)
     _positive("train.episodes", cfg.train.episodes)
     _positive("train.num_envs", cfg.train.num_envs)
     _positive("train.checkpoint_every", cfg.train.checkpoint_every, allow_zero=True)

@@ -237,6 +237,29 @@ def test_policy_retry_noise_draws_the_retry_from_the_exploration_policy():
         HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, retry_noise="gaussian")
 
 
+def test_direct_test_retry_hands_the_top_goal_to_the_low_level():
+    """``test_retry="direct"``: a proposal that is penalised (here the top goal itself) or that the
+    reachability function does not vouch for is not pushed; the low level runs towards the top
+    goal, so the oracle reaches the episode goal although the reachability function never says it
+    is reachable."""
+    env = make_env("minigrid_empty", batch_size=(4,), size=5, seed=2)
+    high = ScriptedHigh(lambda obs, g: g.clone())
+    stats = {}
+    for rule in ("not_allowed", "direct"):
+        c = HierarchicalCollector(env, high, OracleLow(env), ConstReach(False), None, low_horizon=20, high_horizon=3,
+                                  train=False, seed=0, test_retry=rule)
+        stats[rule] = c.rollout_episodes()
+    assert (stats["not_allowed"]["runs"] == 0).all() and not stats["not_allowed"]["success"].any()
+    assert (stats["direct"]["runs"] >= 1).all() and stats["direct"]["success"].all()
+    assert (stats["direct"]["proposals"] >= 1).all()
+    # a proposal that is not penalised (the cell beside the agent's) but not vouched for: not pushed either
+    beside = ScriptedHigh(lambda obs, g: torch.where(obs[:, :2] < 3, obs[:, :2] + 1, obs[:, :2] - 1))
+    c = HierarchicalCollector(env, beside, OracleLow(env), ConstReach(False), None, low_horizon=20, high_horizon=3,
+                              train=False, seed=0, test_retry="direct")
+    out = c.rollout_episodes()
+    assert out["success"].all() and (c.stack.depth <= 1).all()
+
+
 def test_never_visited_proposals_are_penalised():
     from lrgp_torchrl.data import VisitedGoals
 

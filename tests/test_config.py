@@ -23,7 +23,7 @@ def composed(*overrides):
 #: name -> (overrides, the key the error must name)
 BAD_VALUES = {
     "device": (["device=tpu"], "device"),
-    "threads": (["threads=0"], "threads"),
+    "threads": (["threads=-1"], "threads"),
     "train.episodes": (["train.episodes=0"], "train.episodes"),
     "train.num_envs": (["train.num_envs=0"], "train.num_envs"),
     "train.checkpoint_every": (["train.checkpoint_every=-1"], "train.checkpoint_every"),
@@ -65,6 +65,8 @@ BAD_VALUES = {
     "env.low_horizon": (["env.low_horizon=0"], "lrgp.low_horizon"),
     "env.gamma": (["env.gamma=2"], "agent.low.gamma"),
     "env.episodes": (["env.episodes=0"], "train.episodes"),
+    "env.test_retry": (["algo=ddqn", "env.test_retry=sometimes"], "env.test_retry"),
+    "env.low_updates_per_episode": (["env.low_updates_per_episode=-2"], "agent.low.updates_per_episode"),
     # combinations the env rules out, caught without building it
     "forward_run_limit_on_pendulum": (["env=pendulum", "lrgp.run_limit=forward"], "lrgp.run_limit"),
     "ddqn_low_on_pendulum": (["env=pendulum", "agent.low=ddqn"], "agent.low.algorithm"),

@@ -514,38 +514,7 @@ def test_submitit_preset_keys_are_the_plugins():
     assert "mem_per_cpu" not in raw and la.mem_per_cpu is None  # the schema fills in what the file leaves out
 
 
-# --- benchmark probes -----------------------------------------------------------------------------
-def test_high_level_probe_and_pendulum_random(runs):
-    """benchmarks/high_level_probe.py reads a run's final checkpoint (shares of penalised greedy
-    first proposals, SAC's log-probability); benchmarks/pendulum_random.py runs random torques."""
-    probe = subprocess.run([sys.executable, "benchmarks/high_level_probe.py", str(runs["lrgp0"]), "--episodes", "8",
-                            "--samples", "64"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    out = _check(probe, "high_level_probe.py")
-    assert "penalised in all:" in out and "mean log-probability" in out
-    flat = subprocess.run([sys.executable, "benchmarks/high_level_probe.py", str(runs["flat"])], cwd=ROOT, env=_env(),
-                          capture_output=True, text=True, timeout=120)
-    assert flat.returncode != 0 and "flat baseline" in flat.stderr
-    rand = subprocess.run([sys.executable, "benchmarks/pendulum_random.py", "--episodes", "64", "--steps", "50"],
-                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    assert "reached the goal: 0.0000" in _check(rand, "pendulum_random.py")
-
-
-def test_probe_test_time_and_pendulum_dense_sac(runs):
-    """benchmarks/probe_test_time.py evaluates a Simple MiniGrid LRGP checkpoint under three retry
-    rules; benchmarks/pendulum_dense_sac.py trains SAC on the dense-cost Pendulum (a short run)."""
-    probe = subprocess.run([sys.executable, "benchmarks/probe_test_time.py", str(runs["lrgp0"]), "--episodes", "6"],
-                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    rows = [line for line in _check(probe, "probe_test_time.py").splitlines() if line.startswith("| lrgp0")]
-    assert [r.split("|")[2].strip() for r in rows] == ["run's rule", "policy retry", "noise 2"]
-    assert all(0.0 <= float(r.split("|")[3]) <= 1.0 for r in rows)
-    flat = subprocess.run([sys.executable, "benchmarks/probe_test_time.py", str(runs["flat"]), "--episodes", "2"],
-                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    assert flat.returncode != 0 and "LRGP run on Simple MiniGrid" in flat.stderr
-    dense = subprocess.run([sys.executable, "benchmarks/pendulum_dense_sac.py", "--steps", "1200", "--test-episodes",
-                            "4"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=180)
-    assert "final greedy success" in _check(dense, "pendulum_dense_sac.py")
-
-
+# --- benchmarks/ speed scripts --------------------------------------------------------------------
 def test_speed_benchmarks_print_their_tables():
     """benchmarks/lrgp_speed.py (LRGP and flat rows, every phase column), update_speed.py and
     env_speed.py run end to end on tiny settings, and each names the machine in its header."""

@@ -6,4 +6,4 @@ hidden: [128, 128, 128, 128]
 lr: 3.0e-4
 buffer_size: 500000
 batch_size: 256
-updates_per_episode: 5
+updates_per_episode: ${env.low_updates_per_episode}

@@ -71,7 +71,11 @@ class HierarchicalCollector(BaseCollector):
             4.3.4: "a new one is drawn using some noise to avoid repetition"): ``"not_allowed"``
             (never-visited goals only, the thesis's text and the author's code) or ``"penalised"``
             (also a proposal equal to the top goal or already achieved, which a deterministic
-            policy would otherwise repeat until Hh runs out).
+            policy would otherwise repeat until Hh runs out), or ``"direct"``: a proposal is pushed
+            only if it is not penalised and the reachability function says it is reachable from the
+            current state (one run away); for any other proposal the low level pursues the top goal
+            itself in a run (docs/results.md, "Goal Pendulum": there the greedy high level's
+            unreachable proposals recurse until Hh runs out, while the low level reaches the goal).
         retry_noise: evaluation only: how the retried proposal is drawn: ``"uniform"`` (the
             author's noise around the greedy proposal: a cell in {-1, 0, 1} per dimension, or one
             tolerance on continuous spaces) or ``"policy"`` (a proposal of the high agent's
@@ -228,11 +232,18 @@ class HierarchicalCollector(BaseCollector):
             allowed = (self.visited_goals.query(goal, epsilon=eps, generator=self.generator)
                        if self.visited_goals is not None else torch.ones_like(ask))
             bad = ask & (same_as_top | achieved_now | ~allowed)
-            if not self.train:
+            push = ask & ~bad
+            if not self.train and self.test_retry == "direct":
+                # push only a subgoal the reachability function vouches for (one run away); for any
+                # other proposal the low level pursues the top goal itself
+                vouched = self.reachability.query(td[self._reach_key], goal, epsilon=0.0, generator=self.generator)
+                push = push & vouched
+                self._start_runs(ask & ~push)
+            elif not self.train:
                 s["noise"] = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s["noise"])
             if self.train and self.high_buffer is not None and bool(bad.any()):
                 penalties.append(penalty_transitions(obs[bad], goal[bad], top[bad], self.penalty))
-            self.stack.push(goal, ask & ~bad)
+            self.stack.push(goal, push)
         if penalties:
             self._write_high(torch.cat(penalties))
         return failed

@@ -21,7 +21,7 @@ from . import builders
 from .checkpoint import (buffer_state_dict, latest_checkpoint, load_buffer_state_dict, load_checkpoint, rng_state,
                          save_atomic, set_rng_state)
 from .metrics import EVAL_COLUMNS, episode_metrics
-from ..utils.machine import describe_machine
+from ..utils.machine import auto_threads, describe_machine
 from ..utils.timing import PhaseTimer
 from .progress import Progress
 from .run_files import EvalCSV, make_logger, write_summary
@@ -260,6 +260,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     each phase: collect (with the collector's own phases), updates, evaluation."""
     run_dir = Path(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    if int(cfg.threads) == 0:  # auto (train.py resolves it knowing the launcher's parallel jobs)
+        cfg.threads = auto_threads()
     torch.set_num_threads(int(cfg.threads))
     ckpt = load_checkpoint(latest_checkpoint(run_dir)) if cfg.resume else None
     seed = int(cfg.seed)

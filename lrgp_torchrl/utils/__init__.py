@@ -1,4 +1,4 @@
-from .machine import cpu_model, describe_machine
+from .machine import auto_threads, cpu_model, describe_machine, usable_cores
 from .timing import PhaseTimer
 
-__all__ = ["PhaseTimer", "cpu_model", "describe_machine"]
+__all__ = ["PhaseTimer", "auto_threads", "cpu_model", "describe_machine", "usable_cores"]

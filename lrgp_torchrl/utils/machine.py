@@ -8,7 +8,7 @@ import platform
 
 import torch
 
-__all__ = ["cpu_model", "describe_machine"]
+__all__ = ["cpu_model", "describe_machine", "usable_cores", "auto_threads"]
 
 
 def cpu_model() -> str:
@@ -29,3 +29,18 @@ def describe_machine() -> str:
     if torch.cuda.is_available():
         parts.append(f"GPU {torch.cuda.get_device_name(0)}")
     return ", ".join(parts)
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the OS has one: a container's
+    or a cluster job's share, not the whole machine's)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def auto_threads(jobs_side_by_side: int = 1) -> int:
+    """Torch intra-op threads for one run (``threads=0``): its share of the usable cores when
+    ``jobs_side_by_side`` runs share them (a joblib sweep), at least one."""
+    return max(1, usable_cores() // max(1, int(jobs_side_by_side)))

@@ -2,8 +2,9 @@
 #   python train.py -m hydra/launcher=joblib_local seed=0,1,2,3
 #   python train.py -m hydra/launcher=joblib_local hydra.launcher.n_jobs=8 seed=0,1,2,3,4,5,6,7
 # Extends the plugin's own config (hydra/launcher/joblib, JobLibLauncherConf), so a misspelt
-# key fails at start-up. Each job is a separate process (loky backend) that runs with `threads`
-# torch threads (1 by default), so n_jobs jobs keep about n_jobs cores busy.
+# key fails at start-up. Each job is a separate process (loky backend); with `threads=0` (the
+# default) each gets its share of the cores (cores // n_jobs, at least 1), so n_jobs jobs keep
+# about the machine's cores busy.
 defaults:
   - joblib
   - _self_
