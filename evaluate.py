@@ -80,7 +80,7 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
 
     from lrgp_torchrl.config import Config, ConfigError, validate
     from lrgp_torchrl.training.checkpoint import load_checkpoint
-    from lrgp_torchrl.training.loop import FlatLearner, LRGPLearner
+    from lrgp_torchrl.training.learners import FlatLearner, LRGPLearner
 
     try:
         cfg = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(config_path))
@@ -177,7 +177,7 @@ def run_test_episodes(learner, record: bool = False, stochastic: bool = False) -
     ``stochastic``, flat agents only: the training policy's sampled actions); returns the metrics
     (:func:`~lrgp_torchrl.training.metrics.episode_metrics`) and, with ``record``, the frames of
     episode 0 (uint8 ``[H, W, 3]`` arrays)."""
-    from lrgp_torchrl.training.loop import LRGPLearner, evaluate_flat
+    from lrgp_torchrl.training.learners import LRGPLearner, evaluate_flat
     from lrgp_torchrl.training.metrics import episode_metrics
 
     if isinstance(learner, LRGPLearner):

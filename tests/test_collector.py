@@ -132,6 +132,59 @@ def test_reachable_goals_are_solved_by_low_runs_and_expanded():
     assert (low["next", "reward"] == achieved.float() - 1).all()
 
 
+def test_a_scripted_episode_pushes_pops_penalises_and_expands_as_written():
+    """One episode on an empty 5x5 grid from (0, 0) facing +x to the goal (4, 0), a reachability
+    function "within 2 cells", and the high level's proposals scripted: the goal itself (penalised:
+    equal to the top goal), the agent's own cell (penalised: already achieved), then (2, 0) (pushed).
+    The low level then reaches (2, 0) (popped), and (4, 0) from there (popped: success). Checked:
+    the stack depth each proposal and each action saw, the goals pursued, the penalty rows, the run
+    endpoints and the high-level rows they expand to (Section 4.3.2, Monte Carlo, one-run pairs)."""
+    env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=0)
+    env._sample_start_goal = lambda: (torch.tensor([[0.0, 0.0, 0.0]]), torch.tensor([[4.0, 0.0]]))
+    script = [torch.tensor([[4.0, 0.0]]), torch.tensor([[0.0, 0.0]]), torch.tensor([[2.0, 0.0]])]
+    seen_depth, pursued, acted_depth = [], [], []
+
+    class Within2(ConstReach):
+        def query(self, states, goals, epsilon=0.0, generator=None):
+            return (states[:, :2] - goals).abs().sum(-1) <= 2
+
+    class Script(ScriptedHigh):
+        def propose(self, td, explore=True):
+            seen_depth.append(int(c.stack.depth[0]))
+            return script[len(seen_depth) - 1].clone()
+
+    class Recording(OracleLow):
+        def act(self, td, explore=True):
+            pursued.append(td["desired_goal"][0].tolist())
+            acted_depth.append(int(c.stack.depth[0]))
+            return super().act(td, explore)
+
+    c = HierarchicalCollector(env, Script(None), Recording(env), Within2(False), None, low_horizon=4, high_horizon=5,
+                              low_buffer=rb(), high_buffer=rb(), seed=0)
+    stats = next(iter(c))
+    assert stats["success"].tolist() == [True]
+    assert stats["proposals"].tolist() == [3] and stats["runs"].tolist() == [2]
+    assert stats["run_successes"].tolist() == [2] and stats["steps"].tolist() == [4]
+    assert seen_depth == [1, 1, 1]  # the two penalised proposals were not pushed
+    # (2, 0) pursued at depth 2 for two forward moves, then the episode goal at depth 1 (after the pop)
+    assert pursued == [[2.0, 0.0]] * 2 + [[4.0, 0.0]] * 2 and acted_depth == [2, 2, 1, 1]
+    high = c.high_buffer[: len(c.high_buffer)]
+    assert len(high) == 2 + 3  # 2 penalties, then C(3, 3) + 2 rows of the 2-run episode
+    penalties, expanded = high[:2], high[2:]
+    assert penalties["action"].tolist() == [[4.0, 0.0], [0.0, 0.0]]
+    assert (penalties["desired_goal"] == torch.tensor([4.0, 0.0])).all()
+    assert (penalties["next", "reward"] == -6.0).all() and penalties["next", "terminated"].all()
+    # endpoints (0,0) -> (2,0) -> (4,0): (s0, a=(2,0), g=(2,0), -1), (s1, a=(4,0), g=(4,0), -1), (s0, a=(2,0), g=(4,0), -2)
+    assert expanded["observation"][:, :2].tolist() == [[0.0, 0.0], [2.0, 0.0], [0.0, 0.0]]
+    assert expanded["action"].tolist() == [[2.0, 0.0], [4.0, 0.0], [2.0, 0.0]]
+    assert expanded["desired_goal"].tolist() == [[2.0, 0.0], [4.0, 0.0], [4.0, 0.0]]
+    assert expanded["next", "reward"].reshape(-1).tolist() == [-1.0, -1.0, -2.0]
+    # the low transitions carry the subgoal pursued, rewarded for it
+    low = c.low_buffer[: len(c.low_buffer)]
+    assert low["desired_goal"].tolist() == pursued
+    assert low["next", "reward"].reshape(-1).tolist() == [-1.0, 0.0, -1.0, 0.0]
+
+
 def test_forward_run_limit_counts_forward_moves_only():
     env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=3)
 

@@ -492,3 +492,31 @@ def test_pointmaze_through_the_adapter():
     assert make_env("pointmaze", maze="Medium", batch_size=1).goal_space.high.tolist() == [3.0, 3.0]
     with pytest.raises(ValueError, match="maze"):
         make_env("pointmaze", maze="NoSuchMaze")
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"scalar_api": True, "goal_tolerance": 0.2}])
+def test_gym_adapter_success_agrees_with_the_wrapped_envs_own_signal(kwargs):
+    """On rollouts that reach their goals, the adapter's ``terminated`` (its ``goal_achieved``) is the
+    wrapped env's own success signal, step by step: ``compute_reward(...) == 0`` for a Fetch-like
+    env (``distance_threshold``), ``compute_terminated(...)`` for a PointMaze-like one."""
+    env = make_gym_goal_env("TinyGoal-v0", batch_size=(8,), seed=3, **kwargs)
+    inner = env.env.envs[0].unwrapped
+    td = env.reset()
+    alive = torch.ones(8, dtype=torch.bool)
+    g = torch.Generator().manual_seed(0)
+    successes = 0
+    for _ in range(20):
+        toward = (td["desired_goal"] - td["achieved_goal"]).clamp(-1, 1)
+        td["action"] = (toward + 0.3 * torch.randn(8, 2, generator=g)).clamp(-1, 1).float()
+        nxt = env.step(td)["next"]
+        for i in alive.nonzero().flatten().tolist():
+            ag, dg = nxt["achieved_goal"][i].double().numpy(), nxt["desired_goal"][i].double().numpy()
+            own = (bool(inner.compute_terminated(ag, dg, {})) if kwargs
+                   else bool(inner.compute_reward(ag, dg, {}) == 0))
+            assert bool(nxt["terminated"][i]) == own, (i, ag, dg)
+            successes += own
+        alive &= ~nxt["done"].reshape(-1)
+        td = nxt
+        if not alive.any():
+            break
+    assert successes >= 4  # the check saw successes, not only failures

@@ -4,13 +4,8 @@ import math
 import pytest
 import torch
 
-from lrgp_torchrl.data.reachability import (
-    CellTable,
-    MLPReachability,
-    TabularReachability,
-    ToleranceTable,
-    run_reachable_pairs,
-)
+from lrgp_torchrl.data.lookup_tables import CellTable, ToleranceTable
+from lrgp_torchrl.data.reachability import MLPReachability, Reachability, TabularReachability, run_reachable_pairs
 from lrgp_torchrl.data.visited_goals import VisitedGoals
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
 
@@ -300,3 +295,11 @@ def test_visited_goals_continuous():
     assert other.query(goals).tolist() == [False, True, True, False] and len(other) == 2
     gen = torch.Generator().manual_seed(0)
     assert visited.query(goals, epsilon=1.0, generator=gen).all()
+
+
+def test_both_reachability_functions_are_the_collectors_reachability_interface():
+    states, goals = minigrid_spaces(5)
+    for r in (TabularReachability(states, goals), MLPReachability(states, goals)):
+        assert isinstance(r, Reachability)
+    assert not TabularReachability(states, goals).learns_from_negatives
+    assert MLPReachability(states, goals).learns_from_negatives

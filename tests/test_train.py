@@ -255,7 +255,7 @@ def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
     from hydra import compose, initialize_config_dir
 
     from lrgp_torchrl.config import register_configs, validate_all
-    from lrgp_torchrl.training.loop import LRGPLearner
+    from lrgp_torchrl.training.learners import LRGPLearner
 
     register_configs()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -54,7 +54,8 @@ class HierarchicalCollector(BaseCollector):
         env: a batched :class:`~lrgp_torchrl.envs.GoalEnv` (``batch_size=[B]``).
         high: the goal proposer (``propose(td, explore) -> goals``, ``goal_to_action(goals)``).
         low: the low agent (``act(td, explore) -> td`` writing ``"action"``).
-        reachability: ``query(states, goals, epsilon, generator)`` / ``add(states, goals)``.
+        reachability: a :class:`~lrgp_torchrl.data.reachability.Reachability` (``query``, ``add``;
+            ``add_negative`` where it ``learns_from_negatives``).
         visited_goals: the visited-goal history (Section 4.3.4), or None to switch it off.
         low_horizon: Hl. high_horizon: Hh.
         run_limit: ``"actions"`` (a run is at most Hl actions, the thesis) or ``"forward"`` (at
@@ -150,6 +151,7 @@ class HierarchicalCollector(BaseCollector):
                                     else lambda td: env.step(td).get("next"))
         # reachability keys: the full state for discrete spaces, sgm(s) for continuous ones (eq. A.1)
         self._reach_key = "observation" if env.state_space.discrete else "achieved_goal"
+        # Reachability.learns_from_negatives (lrgp_torchrl.data.reachability); minimal stand-ins may omit it
         self._uses_negatives = bool(getattr(reachability, "learns_from_negatives", False))
         self.episodes = 0
         self.env_steps = 0

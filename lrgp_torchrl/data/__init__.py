@@ -10,12 +10,14 @@ from .high_level import (
     high_level_transitions,
     penalty_transitions,
 )
-from .reachability import MLPReachability, TabularReachability, run_reachable_pairs
+from .lookup_tables import CellTable, ToleranceTable
+from .reachability import MLPReachability, Reachability, TabularReachability, run_reachable_pairs
 from .visited_goals import VisitedGoals
 
 __all__ = [
     "HER_STRATEGIES", "HERTransform", "HindsightExperienceReplay", "her_relabel",
     "ESTIMATORS", "HighLevelTransitionsTransform", "batched_high_level_transitions", "count_high_level_transitions",
     "high_level_transitions",
-    "penalty_transitions", "MLPReachability", "TabularReachability", "run_reachable_pairs", "VisitedGoals",
+    "penalty_transitions", "CellTable", "ToleranceTable", "MLPReachability", "Reachability", "TabularReachability",
+    "run_reachable_pairs", "VisitedGoals",
 ]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from lrgp_torchrl.data.reachability import CellTable, ToleranceTable, _check_points, _epsilon_greedy, _in_space
+from lrgp_torchrl.data.lookup_tables import CellTable, ToleranceTable, check_points, epsilon_greedy, in_space
 from lrgp_torchrl.envs.goal_space import Space
 
 __all__ = ["VisitedGoals"]
@@ -49,10 +49,10 @@ class VisitedGoals:
         """Add visited goals ``[P, dg]`` (the achieved goals of visited states). ``check=False``
         skips the validation (and its host sync) for goals an env of this goal space produced."""
         if check:
-            goals = _check_points(goals, self.goal_space.dim, "goals")
+            goals = check_points(goals, self.goal_space.dim, "goals")
         goals = goals.to(self.device)
         if self.goal_space.discrete:
-            if check and not bool(_in_space(self.goal_space, goals).all()):
+            if check and not bool(in_space(self.goal_space, goals).all()):
                 raise ValueError("goals must be integer points of the discrete goal space")
             self._table.add(self.goal_space.index(goals))
         else:
@@ -62,13 +62,13 @@ class VisitedGoals:
               generator: torch.Generator | None = None) -> torch.Tensor:
         """``[Q]`` bool: was each goal visited (True with probability ``epsilon`` regardless)."""
         out_device = goals.device
-        goals = _check_points(goals, self.goal_space.dim, "goals").to(self.device)
+        goals = check_points(goals, self.goal_space.dim, "goals").to(self.device)
         if self.goal_space.discrete:
-            valid = _in_space(self.goal_space, goals)
-            found = self._table._contains(torch.where(valid, self.goal_space.index(goals), 0)) & valid
+            valid = in_space(self.goal_space, goals)
+            found = self._table.contains_valid(torch.where(valid, self.goal_space.index(goals), 0)) & valid
         else:
             found = self._table.contains(goals)
-        return _epsilon_greedy(found, epsilon, generator).to(out_device)
+        return epsilon_greedy(found, epsilon, generator).to(out_device)
 
     def state_dict(self) -> dict:
         return {"table": self._table.state_dict()}

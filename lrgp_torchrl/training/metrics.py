@@ -9,7 +9,7 @@ import math
 
 from tensordict import TensorDictBase
 
-__all__ = ["EVAL_COLUMNS", "episode_metrics"]
+__all__ = ["EVAL_COLUMNS", "episode_metrics", "success_auc"]
 
 EVAL_COLUMNS = (
     "episode", "env_steps", "success_rate", "subgoals_mean", "subgoals_success_mean", "steps_success_mean",
@@ -38,3 +38,10 @@ def episode_metrics(stats: TensorDictBase) -> dict:
         runs = int(stats["runs"].sum())
         out["low_success_rate"] = float(stats["run_successes"].sum()) / runs if runs else math.nan
     return out
+
+
+def success_auc(curve) -> float:
+    """The area under the test-success curve: the mean test success over a run's evaluations
+    (``curve``: ``(episode, success_rate)`` pairs), what ``train.py`` returns to sweepers; NaN
+    without evaluations."""
+    return sum(s for _, s in curve) / len(curve) if curve else float("nan")
