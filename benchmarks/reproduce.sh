@@ -24,11 +24,12 @@ jobs() {
   # --- the goal Pendulum with the settings that work (env=pendulum, 2026-12-17; the Pendulum jobs
   # below it ran the thesis's written settings, now env=pendulum_thesis): LRGP with and without the
   # one-run pairs under the thesis's test rule (the first stopped at episode 288), LRGP with the
-  # test_retry=direct default, and SAC+HER; 16 parallel episodes, evaluation every 32
+  # test_retry=direct default, SAC+HER and SAC; 16 parallel episodes, evaluation every 32
   echo "pendulum_lrgp_s0 env=pendulum env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_lrgp_runpairs_s0 env=pendulum env.one_run_pairs=true env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_lrgp_direct_s1 env=pendulum train.episodes=416 eval.every=32 seed=1"
   echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
   # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*, pointmaze_sacher*) now give

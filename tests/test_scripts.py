@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["env.size=5", "train.episodes=20", "eval.every=10", "eval.episodes=5", "logger=none", "train.progress=none"]
+TINY = ["train.num_envs=1", "threads=1", "env.size=5", "train.episodes=20", "eval.every=10", "eval.episodes=5", "logger=none", "train.progress=none"]
 LRGP_METRICS = {"success_rate", "subgoals_mean", "subgoals_success_mean", "steps_success_mean",
                 "max_proposals_rate", "low_success_rate"}
 FLAT_METRICS = {"success_rate", "steps_success_mean"}
@@ -223,6 +223,7 @@ def test_aggregate_two_seeds(runs, tmp_path, capsys):
 def test_joblib_multirun_then_aggregate(tmp_path):
     sweep = tmp_path / "multirun"
     proc = subprocess.run([sys.executable, "train.py", "-m", "hydra/launcher=joblib_local", "seed=0,1", "env.size=5",
+                           "train.num_envs=1",
                            "train.episodes=10", "eval.every=5", "eval.episodes=3", "logger=none", "train.progress=none",
                            f"hydra.sweep.dir={sweep}"], cwd=ROOT, env=_env(), capture_output=True, text=True,
                           timeout=300)
@@ -232,6 +233,10 @@ def test_joblib_multirun_then_aggregate(tmp_path):
     assert len(job_dirs) == 2 and all((d / "summary.json").is_file() for d in job_dirs)
     launcher = yaml.safe_load((sweep / "multirun.yaml").read_text())["hydra"]["launcher"]
     assert launcher["_target_"].endswith("JoblibLauncher") and launcher["n_jobs"] == 2
+    # threads=0 (the default): each of the 2 side-by-side jobs gets its share of the usable cores
+    from lrgp_torchrl.utils import usable_cores
+    for d in job_dirs:
+        assert yaml.safe_load((d / "config.yaml").read_text())["threads"] == max(1, usable_cores() // 2)
     md, png = tmp_path / "results.md", tmp_path / "curve.png"
     ref = tmp_path / "ref.csv"
     ref.write_text("episode,success_rate,wall_time_s\n5,0.1,1\n10,0.4,2\n")

@@ -42,8 +42,15 @@ GRID = ["env.size=5"]
 PENDULUM = ["env=pendulum", "env.max_steps=50"]
 
 
+#: put first on every command line here (later overrides win): one env at a time, so that evaluations
+#: fall on exact episode counts, and one torch thread (tests run side by side on 2 cores)
+BASE = ["train.num_envs=1", "threads=1"]
+
+
 def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "train.py", *args]
+    # a resume keeps the run's own settings (repeating them is allowed, changing them is not)
+    base = [] if any(a.startswith("resume=") for a in args) else BASE
+    cmd = [sys.executable, "train.py", *base, *args]
     if run_dir is not None:
         cmd.append(f"hydra.run.dir={run_dir}")
     env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
@@ -52,7 +59,7 @@ def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> 
 
 def start_train(*args: str, run_dir: Path) -> subprocess.Popen:
     env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
-    return subprocess.Popen([sys.executable, "train.py", *args, f"hydra.run.dir={run_dir}"], cwd=REPO, env=env,
+    return subprocess.Popen([sys.executable, "train.py", *BASE, *args, f"hydra.run.dir={run_dir}"], cwd=REPO, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -258,8 +258,9 @@ def _fused_or_none(loss, compile, name: str):
         return fused_update(loss, compile=compile)
     if reason not in _logged_fallbacks:
         _logged_fallbacks.add(reason)
-        # TD3 and DDPG have no fused update by design: say so quietly; a DQN/SAC setting loudly
-        level = logging.WARNING if isinstance(loss, (DQNLoss, SACLoss)) else logging.INFO
+        # TD3 and DDPG have no fused update by design (not a fallback): debug level; a DQN/SAC setting
+        # the fused update does not handle is a fallback: a warning
+        level = logging.WARNING if isinstance(loss, (DQNLoss, SACLoss)) else logging.DEBUG
         logging.getLogger("lrgp_torchrl").log(
             level, "agent %r: the fused update does not handle %s; running the stock %s", name, reason,
             type(loss).__name__)
