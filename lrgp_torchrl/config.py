@@ -350,13 +350,13 @@ def _check_env_facts(cfg, facts) -> None:
     if cfg.algorithm == "lrgp" and cfg.agent.high.algorithm == "ddqn" and not facts.discrete_goals:
         _fail("agent.high.algorithm", f"'ddqn' proposes goals over discrete cells; {name}'s goal space is continuous")
     if facts.extra is not None:
-        missing = [m for m in _EXTRA_MODULES[facts.extra] if importlib.util.find_spec(m) is None]
+        missing = [pkg for module, pkg in _EXTRA_MODULES[facts.extra] if importlib.util.find_spec(module) is None]
         if missing:
-            _fail("env", f"{name} needs {', '.join(missing)}: pip install -e '.[{facts.extra}]'")
+            _fail("env", f"{name} needs {' and '.join(missing)} (not installed): pip install -e '.[{facts.extra}]'")
 
 
-#: the modules each optional extra of pyproject.toml provides (for the env facts' ``extra``)
-_EXTRA_MODULES = {"robotics": ("gymnasium_robotics", "mujoco")}
+#: (module, package) pairs each optional extra of pyproject.toml provides (for the env facts' ``extra``)
+_EXTRA_MODULES = {"robotics": (("gymnasium_robotics", "gymnasium-robotics"), ("mujoco", "mujoco"))}
 
 
 def _check_low_agent(cfg, env_name: str, discrete_actions: bool) -> None:

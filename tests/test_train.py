@@ -50,7 +50,8 @@ BASE = ["train.num_envs=1", "threads=1"]
 def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> subprocess.CompletedProcess:
     # a resume keeps the run's own settings (repeating them is allowed, changing them is not)
     base = [] if any(a.startswith("resume=") for a in args) else BASE
-    cmd = [sys.executable, "train.py", *base, *args]
+    flags = [a for a in args[:1] if a in ("-m", "--multirun")]  # Hydra's flag must come before the overrides
+    cmd = [sys.executable, "train.py", *flags, *base, *args[len(flags):]]
     if run_dir is not None:
         cmd.append(f"hydra.run.dir={run_dir}")
     env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
