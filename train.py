@@ -64,7 +64,9 @@ def _jobs_side_by_side(hc) -> int:
         return 1
     n_jobs = hc.launcher.get("n_jobs", 1) if hc.launcher is not None else 1
     if n_jobs is None or int(n_jobs) < 0:
-        return os.cpu_count() or 1
+        from lrgp_torchrl.utils import usable_cores
+
+        return usable_cores()
     return max(1, int(n_jobs))
 
 

@@ -6,6 +6,8 @@ This module imports nothing heavy (no torch), so that a bad config is refused be
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 __all__ = ["PROGRAM_ALGORITHMS", "AGENT_ALGORITHMS", "DISCRETE_ACTION_AGENTS", "CONTINUOUS_ACTION_AGENTS",
            "LOW_AGENT_CHOICES", "HER_STRATEGIES", "ESTIMATORS", "REACHABILITY", "RUN_LIMITS", "TEST_RETRY_RULES",
            "RETRY_NOISE", "LOGGER_BACKENDS", "PROGRESS_MODES", "EXPLORATION_SCHEDULES", "BUILTIN_ENVS", "EnvFacts"]
@@ -36,15 +38,18 @@ PROGRESS_MODES = ("auto", "bar", "lines", "none")
 EXPLORATION_SCHEDULES = ("exponential", "linear")
 
 
+@dataclass(frozen=True)
 class EnvFacts:
     """What config validation needs to know of a built-in env without building it (or importing
     torch): whether its actions and goals are discrete, whether it has a forward action (for
-    ``run_limit="forward"``), whether it has a grid size, and the extra it needs."""
+    ``run_limit="forward"``), whether it has a grid size, and the extra it needs.
+    ``tests/test_config.py`` checks them against the built envs."""
 
-    def __init__(self, discrete_actions: bool, discrete_goals: bool, forward_action: bool, sized: bool,
-                 extra: str | None = None):
-        self.discrete_actions, self.discrete_goals = discrete_actions, discrete_goals
-        self.forward_action, self.sized, self.extra = forward_action, sized, extra
+    discrete_actions: bool
+    discrete_goals: bool
+    forward_action: bool
+    sized: bool
+    extra: str | None = None
 
 
 #: the envs of conf/env (``lrgp_torchrl.envs.ENVS`` registers their factories)

@@ -407,7 +407,8 @@ def validate_all(cfg, choices: dict | None = None) -> None:
         env = make_env(cfg.env.name, batch_size=(1,), seed=0, **env_kwargs(cfg))
     except (TypeError, ValueError, ImportError) as err:  # ImportError: an env of an optional extra
         raise ConfigError(f"config error at 'env': {err}") from err
-    check_agents_fit_env(cfg, env)
+    if cfg.env.name not in BUILTIN_ENVS:  # built-in envs were checked from their facts by validate()
+        check_agents_fit_env(cfg, env)
     env.close(raise_if_closed=False)
 
 
@@ -420,6 +421,24 @@ RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.checkpo
 #: config groups and the saved key that records each one's choice (a resume may repeat, not change them)
 RESUME_GROUPS = {"env": "env.name", "algo": "algorithm", "logger": "logger.backend",
                  "agent.high": "agent.high.algorithm", "agent.low": "agent.low.algorithm"}
+
+
+def _saved_group_choices(run_dir) -> dict:
+    """The config-group choices a run was started with (Hydra's own record, ``.hydra/hydra.yaml``:
+    a group file's name, e.g. ``env=pendulum_thesis``, need not be the ``env.name`` it sets); empty
+    where the run has no such record (:data:`RESUME_GROUPS` then says which saved key to compare)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    record = run_dir / ".hydra" / "hydra.yaml"
+    if not record.is_file():
+        return {}
+    try:
+        choices = OmegaConf.select(OmegaConf.load(record), "hydra.runtime.choices", default=None)
+    except (OmegaConfBaseException, OSError, ValueError):
+        return {}
+    return {k: str(v) for k, v in (OmegaConf.to_container(choices) if choices is not None else {}).items()
+            if k in RESUME_GROUPS}
 
 
 def _same_as_saved(original, override: str, key: str) -> bool:
@@ -461,6 +480,7 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
         raise FileNotFoundError(f"resume={cfg.resume!r}: not a run directory with config.yaml and "
                                 f"checkpoints/last.pt")
     original = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved))
+    group_choices = _saved_group_choices(run_dir)
     keep = []
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
@@ -469,7 +489,7 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
         if key in RESUME_GROUPS:
             # the command the run was started with may be repeated: a group choice equal to the saved one is fine
             value = o.split("=", 1)[1] if "=" in o else None
-            saved_value = OmegaConf.select(original, RESUME_GROUPS[key])
+            saved_value = group_choices.get(key, OmegaConf.select(original, RESUME_GROUPS[key]))
             if value != saved_value:
                 _fail(key, f"a resumed run keeps its config groups; '{o}' would change {RESUME_GROUPS[key]} "
                            f"from {saved_value!r}")
@@ -482,6 +502,6 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
                        f"state): '{o}' would change it from {was!r}; a resume may change only "
                        f"{', '.join(RESUME_OVERRIDABLE)}")
         keep.append(o.lstrip("+"))
-    merged = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved), OmegaConf.from_dotlist(keep))
+    merged = OmegaConf.merge(original, OmegaConf.from_dotlist(keep))
     merged.resume = str(run_dir)
     return merged, str(run_dir)

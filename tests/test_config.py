@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
+from lrgp_torchrl.choices import BUILTIN_ENVS
 from lrgp_torchrl.config import ConfigError, register_configs, validate, validate_all
 
 REPO = Path(__file__).resolve().parents[1]
@@ -111,3 +112,26 @@ def test_a_bad_value_fails_before_torch_is_imported(tmp_path):
     imported = {line.rsplit("|", 1)[-1].strip() for line in res.stderr.splitlines() if line.startswith("import time")}
     assert "hydra" in imported and "torch" not in imported and "torchrl" not in imported
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_ENVS))
+def test_the_built_in_envs_facts_are_those_of_the_built_envs(name):
+    """validate() checks the agents and settings of a built-in env from its facts, without
+    building it (validate_all does not check them again): the facts must be the env's own."""
+    import inspect
+
+    from torchrl.data import Categorical, OneHot
+
+    from lrgp_torchrl.envs import ENVS, make_env
+
+    facts = BUILTIN_ENVS[name]
+    if facts.extra is not None:
+        pytest.importorskip("gymnasium_robotics")
+    env = make_env(name, batch_size=(1,), seed=0)
+    assert isinstance(env.action_spec, (Categorical, OneHot)) == facts.discrete_actions
+    assert env.goal_space.discrete == facts.discrete_goals
+    assert (env.forward_action is not None) == facts.forward_action
+    factory = ENVS[name][0]
+    target = env.__class__.__init__ if name == "pendulum" else (factory.__init__ if isinstance(factory, type) else factory)
+    assert ("size" in inspect.signature(target).parameters) == facts.sized
+    env.close(raise_if_closed=False)

@@ -356,6 +356,15 @@ def test_resume_rejects_overrides_of_what_the_run_was_trained_with(tmp_path):
     # the original command repeated (values equal to the saved ones, groups included) is accepted
     merged, _ = resolve_resume(cfg, "ignored", ["seed=0", "algo=lrgp", "train.episodes=99"])
     assert merged.seed == 0 and merged.train.episodes == 99
+    # a group choice is compared with the one Hydra recorded for the run, where there is a record
+    # (a group file's name need not be the value it sets: env=pendulum_thesis sets env.name=pendulum)
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "hydra.yaml").write_text("hydra:\n  runtime:\n    choices:\n      env: pendulum_thesis\n")
+    (run / "config.yaml").write_text("algorithm: lrgp\nseed: 0\nenv:\n  name: pendulum\n")
+    merged, _ = resolve_resume(cfg, "ignored", ["env=pendulum_thesis", "train.episodes=99"])
+    assert merged.env.name == "pendulum"
+    with pytest.raises(ConfigError, match="env"):
+        resolve_resume(cfg, "ignored", ["env=pendulum"])
 
 
 # --- checkpoints by time -------------------------------------------------------------------------

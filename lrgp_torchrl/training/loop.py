@@ -80,10 +80,12 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                     logger.log_scalar(f"eval/{k}", float(v), step=episode)
         return row
 
-    last_checkpoint = [time.perf_counter()]
+    last_checkpoint = time.perf_counter()
+    every_s = 60 * float(cfg.train.checkpoint_minutes)  # 0: no checkpoints by time
 
     def checkpoint():
-        last_checkpoint[0] = time.perf_counter()
+        nonlocal last_checkpoint
+        last_checkpoint = time.perf_counter()
         save_atomic({"episode": episode, "wall_time_s": wall(), "curve": curve, "rng": rng_state(),
                      "updates": learner.updates, "last_eval": last_eval,
                      "learner": learner.state_dict(), "config": OmegaConf.to_container(cfg, resolve=True)},
@@ -118,9 +120,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                         logger.log_scalar(f"train/{k}", float(v), step=episode)
             progress.update(episode, train_success=sum(recent) / len(recent),
                             test_success=last_eval.get("success_rate", float("nan")))
-            minutes = float(cfg.train.checkpoint_minutes)
             if _due(prev, episode, cfg.train.checkpoint_every) or (
-                    minutes > 0 and time.perf_counter() - last_checkpoint[0] >= 60 * minutes):
+                    every_s > 0 and time.perf_counter() - last_checkpoint >= every_s):
                 checkpoint()
             target = cfg.train.stop_at_success
             stopped = (target is not None and last_eval.get("episode") == episode

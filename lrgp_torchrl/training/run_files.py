@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 
 from .checkpoint import save_atomic  # noqa: F401  (re-exported for callers writing run files)
-from ..config import missing_logger_package  # noqa: F401  (its home: config validation)
+from ..config import missing_logger_package  # its home: config validation (torch-free)
 from .metrics import EVAL_COLUMNS
 
 __all__ = ["EvalCSV", "write_summary", "make_logger"]
