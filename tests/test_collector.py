@@ -200,9 +200,9 @@ def test_forward_run_limit_counts_forward_moves_only():
         c._init_state()
         for _ in range(length - 1):
             c._tick()
-            assert c.s["in_run"].all()
+            assert c.state.in_run.all()
         c._tick()
-        assert not c.s["in_run"].any() and c.s["runs"].item() == 1
+        assert not c.state.in_run.any() and c.state.runs.item() == 1
 
 
 def test_evaluation_mode_writes_nothing_and_fails_stuck_runs():

@@ -93,7 +93,7 @@ def _collect(episodes, run_limit):
     stats = []
     for batch in c:
         stats.append(batch)
-        c.s["alive"] &= ~env.exhausted  # an env past its scripted episodes stays out of play
+        c.state.alive &= ~env.exhausted  # an env past its scripted episodes stays out of play
         if bool(env.exhausted.all()):
             break
     return (torch.cat(stats), low_buffer[: len(low_buffer)], high_buffer[: len(high_buffer)],

@@ -28,23 +28,55 @@ the statistics of the episodes that finished (success, proposals, steps, runs, .
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Callable, Iterator
+from typing import Callable, Iterator, NamedTuple, Protocol
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import BaseCollector
 
 from ..choices import RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES
+from ..data.her import HindsightExperienceReplay
 from ..data.high_level import batched_high_level_transitions, penalty_transitions
-from ..data.reachability import run_reachable_pairs
+from ..data.reachability import Reachability, run_reachable_pairs
+from ..data.visited_goals import VisitedGoals
 from ..envs.base import GoalEnv
 from ..utils.timing import PhaseTimer
+from .episode_state import EpisodeState
 from .goal_stack import GoalStack
 
-__all__ = ["HierarchicalCollector", "EPISODE_STATS"]
+__all__ = ["HierarchicalCollector", "EPISODE_STATS", "GoalProposing", "Acting"]
 
 #: per-episode statistics the collector yields (one row per finished episode)
 EPISODE_STATS = ("success", "proposals", "steps", "runs", "run_successes", "max_proposals", "stuck", "time_limit")
+
+
+class GoalProposing(Protocol):
+    """What the collector uses of the high level (:class:`~lrgp_torchrl.modules.GoalProposer`):
+    proposals for a TensorDict of ``observation`` and ``desired_goal`` (``explore``: the
+    exploration policy), and the agent's action for a goal (what the high buffer stores)."""
+
+    def propose(self, td: TensorDictBase, explore: bool = True) -> torch.Tensor: ...
+
+    def goal_to_action(self, goals: torch.Tensor) -> torch.Tensor: ...
+
+
+class Acting(Protocol):
+    """What the collector uses of the low level (:class:`~lrgp_torchrl.modules.Agent`): a
+    TensorDict of ``observation`` and ``desired_goal`` in, the same with ``"action"`` out."""
+
+    def act(self, td: TensorDictBase, explore: bool = True) -> TensorDictBase: ...
+
+
+class _Step(NamedTuple):
+    """One tick's low-level step of the B envs (what the bookkeeping reads)."""
+
+    acting: torch.Tensor      # envs that acted (an episode and a run in progress)
+    top: torch.Tensor         # the goal each env pursued
+    obs: torch.Tensor
+    ag: torch.Tensor
+    action: torch.Tensor
+    next: TensorDictBase      # the env's answer: observation, achieved_goal, desired_goal, terminated, truncated
+    reached: torch.Tensor     # acting envs whose next state achieves their top goal
 
 
 class HierarchicalCollector(BaseCollector):
@@ -90,10 +122,10 @@ class HierarchicalCollector(BaseCollector):
     def __init__(
         self,
         env: GoalEnv,
-        high,
-        low,
-        reachability,
-        visited_goals=None,
+        high: GoalProposing,
+        low: Acting,
+        reachability: Reachability,
+        visited_goals: VisitedGoals | None = None,
         *,
         low_horizon: int,
         high_horizon: int,
@@ -101,7 +133,7 @@ class HierarchicalCollector(BaseCollector):
         train: bool = True,
         low_buffer=None,
         high_buffer=None,
-        her=None,
+        her: HindsightExperienceReplay | None = None,
         estimator: str = "monte_carlo",
         one_run_pairs: bool = True,
         penalty: float | None = None,
@@ -165,45 +197,32 @@ class HierarchicalCollector(BaseCollector):
         env, B, dev = self.env, self.env.batch_size[0], self.device
         ds = env.observation_spec["observation"].shape[-1]
         dg = env.observation_spec["desired_goal"].shape[-1]
-        run_cap = self.low_horizon if self.run_limit == "actions" else 2 * self.low_horizon
+        run_capacity = self.low_horizon if self.run_limit == "actions" else 2 * self.low_horizon
         self.stack = GoalStack(B, self.high_horizon + 1, dg, device=dev)
-        z = lambda *s, dtype=torch.long: torch.zeros(*s, dtype=dtype, device=dev)  # noqa: E731
-        self.s = {
-            "alive": z(B, dtype=torch.bool), "in_run": z(B, dtype=torch.bool),
-            "proposals": z(B), "steps": z(B), "runs": z(B), "run_successes": z(B),
-            "run_len": z(B), "run_forward": z(B),
-            "run_obs": z(B, run_cap + 1, ds, dtype=torch.float32),
-            "run_ag": z(B, run_cap + 1, dg, dtype=torch.float32),
-            "n_endpoints": z(B),  # number of runs kept as endpoints (runs that moved the agent)
-            "end_obs": z(B, env.max_episode_steps + 1, ds, dtype=torch.float32),
-            "end_ag": z(B, env.max_episode_steps + 1, dg, dtype=torch.float32),
-            "noise": z(B, dtype=torch.bool),  # evaluation: add noise to the next proposal
-        }
+        #: the B episodes in progress (counters, the current runs, the run endpoints)
+        self.state = EpisodeState.empty(B, ds, dg, run_capacity, env.max_episode_steps, device=dev)
         self._rows = torch.arange(B, device=dev)
         self._td = env.reset()
         self._start_episodes(torch.ones(B, dtype=torch.bool, device=dev))
 
     def _start_episodes(self, mask: torch.Tensor):
-        s, td = self.s, self._td
-        self.stack.reset(td["desired_goal"], mask)
-        for k in ("proposals", "steps", "runs", "run_successes", "n_endpoints"):
-            s[k] = torch.where(mask, torch.zeros_like(s[k]), s[k])
-        s["in_run"] = s["in_run"] & ~mask
-        s["alive"] = s["alive"] | mask
-        s["noise"] = s["noise"] & ~mask
-        m = mask.view(-1, 1)
-        s["end_obs"][:, 0] = torch.where(m, td["observation"], s["end_obs"][:, 0])
-        s["end_ag"][:, 0] = torch.where(m, td["achieved_goal"], s["end_ag"][:, 0])
+        self.stack.reset(self._td["desired_goal"], mask)
+        self.state.start_episodes(mask, self._td["observation"], self._td["achieved_goal"])
+
+    def _start_runs(self, mask: torch.Tensor):
+        self.state.start_runs(mask, self._td["observation"], self._td["achieved_goal"])
 
     # ------------------------------------------------------------------------------------------
     # 1. decide
     def _decide(self, failed: torch.Tensor):
-        s, td = self.s, self._td
+        """Proposals until every live env has a reachable top goal (a run starts) or has used its
+        Hh proposals (``failed``); penalised proposals become high-level transitions."""
+        s, td = self.state, self._td
         obs, ag = td["observation"], td["achieved_goal"]
         eps = self.epsilon if self.train else 0.0
         penalties = []
         for _ in range(self.high_horizon + 2):
-            need = s["alive"] & ~s["in_run"] & ~failed
+            need = s.alive & ~s.in_run & ~failed
             if not bool(need.any()):
                 break
             top = self.stack.top()
@@ -212,8 +231,8 @@ class HierarchicalCollector(BaseCollector):
             ask = need & ~reachable
             if not bool(ask.any()):
                 break
-            s["proposals"] = s["proposals"] + ask.long()
-            over = ask & (s["proposals"] > self.high_horizon)
+            s.proposals = s.proposals + ask.long()
+            over = ask & (s.proposals > self.high_horizon)
             failed |= over
             ask = ask & ~over
             if not bool(ask.any()):
@@ -226,9 +245,9 @@ class HierarchicalCollector(BaseCollector):
                 raise RuntimeError(f"the high level proposed a non-finite goal (e.g. {bad_goals}): its network "
                                    "or the observation it was given holds NaN or inf")
             if not self.train and self.retry_noise == "uniform":
-                goal = torch.where(s["noise"].unsqueeze(-1), self._noisy(goal), goal)
-            elif not self.train and bool((ask & s["noise"]).any()):
-                goal = torch.where(s["noise"].unsqueeze(-1), self.high.propose(high_td, explore=True), goal)
+                goal = torch.where(s.noise.unsqueeze(-1), self._noisy(goal), goal)
+            elif not self.train and bool((ask & s.noise).any()):
+                goal = torch.where(s.noise.unsqueeze(-1), self.high.propose(high_td, explore=True), goal)
             same_as_top = self.goal_achieved(goal, top)
             achieved_now = self.goal_achieved(ag, goal)
             allowed = (self.visited_goals.query(goal, epsilon=eps, generator=self.generator)
@@ -242,7 +261,7 @@ class HierarchicalCollector(BaseCollector):
                 push = push & vouched
                 self._start_runs(ask & ~push)
             elif not self.train:
-                s["noise"] = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s["noise"])
+                s.noise = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s.noise)
             if self.train and self.high_buffer is not None and bool(bad.any()):
                 penalties.append(penalty_transitions(obs[bad], goal[bad], top[bad], self.penalty))
             self.stack.push(goal, push)
@@ -260,104 +279,110 @@ class HierarchicalCollector(BaseCollector):
             noise = (torch.rand(goal.shape, generator=self.generator, device=goal.device) * 2 - 1) * sp.tolerance
         return sp.to_point(goal + noise)
 
-    def _start_runs(self, mask):
-        s, td = self.s, self._td
-        s["in_run"] = s["in_run"] | mask
-        s["run_len"] = torch.where(mask, torch.zeros_like(s["run_len"]), s["run_len"])
-        s["run_forward"] = torch.where(mask, torch.zeros_like(s["run_forward"]), s["run_forward"])
-        m = mask.view(-1, 1)
-        s["run_obs"][:, 0] = torch.where(m, td["observation"], s["run_obs"][:, 0])
-        s["run_ag"][:, 0] = torch.where(m, td["achieved_goal"], s["run_ag"][:, 0])
-
     # ------------------------------------------------------------------------------------------
-    # 2. act and 3. bookkeep
-    def _tick(self) -> TensorDictBase | None:
-        s = self.s
-        failed = torch.zeros_like(s["alive"])
-        with self.timer("decide"):
-            failed = self._decide(failed)
-        acting = s["alive"] & s["in_run"] & ~failed
-        td = self._td
-        top = self.stack.top()
+    # 2. act
+    def _act(self, acting: torch.Tensor) -> _Step:
+        """One low-level action of every env towards its top goal (one batched forward and one
+        batched env step; envs not ``acting`` step too, and their step is ignored)."""
+        td, top = self._td, self.stack.top()
         obs, ag = td["observation"], td["achieved_goal"]
         B = obs.shape[0]
         with self.timer("act"):
             low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
             action = low_td["action"]
             nxt = self._env_step(TensorDict(action=action, batch_size=[B], device=self.device))
-        next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
+        reached = self.goal_achieved(nxt["achieved_goal"], top) & acting
+        return _Step(acting, top, obs, ag, action, nxt, reached)
+
+    # ------------------------------------------------------------------------------------------
+    # 3. bookkeep
+    def _tick(self) -> TensorDictBase | None:
+        """Decide, act and bookkeep once (module docstring); the statistics of the episodes that
+        ended in this tick, or None."""
+        s = self.state
+        failed = torch.zeros_like(s.alive)
+        with self.timer("decide"):
+            failed = self._decide(failed)
+        step = self._act(s.alive & s.in_run & ~failed)
+        acting, nxt = step.acting, step.next
         env_terminated = nxt["terminated"].squeeze(-1) & acting
         env_truncated = nxt["truncated"].squeeze(-1) & acting
-        reached = self.goal_achieved(next_ag, top) & acting
         if self.train:
             self.env_steps += int(acting.sum())
-
-        # runs
-        s["steps"] = s["steps"] + acting.long()
-        s["run_len"] = s["run_len"] + acting.long()
-        if self.run_limit == "forward":
-            s["run_forward"] = s["run_forward"] + (acting & (action == self.env.forward_action)).long()
-            limit = (s["run_forward"] >= self.low_horizon) | (s["run_len"] >= 2 * self.low_horizon)
-        else:
-            limit = s["run_len"] >= self.low_horizon
-        idx = s["run_len"].clamp(max=s["run_obs"].shape[1] - 1)
-        s["run_obs"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_obs, s["run_obs"][self._rows, idx])
-        s["run_ag"][self._rows, idx] = torch.where(acting.unsqueeze(-1), next_ag, s["run_ag"][self._rows, idx])
-        run_end = acting & (reached | limit | env_terminated | env_truncated)
-        # a run "moved" if its end state's goal differs from its start's. Runs that did not (on MiniGrid,
-        # turns only) are not kept as endpoints, unlike the author's code, which keeps any change of
-        # the full state: such an endpoint would teach the high level that proposing its own cell
-        # costs one run, where the collector penalises that proposal as already achieved
-        moved = ~self.goal_achieved(s["run_ag"][:, 0], next_ag)
-        stuck = torch.zeros_like(run_end)
-        if bool(run_end.any()):
-            s["runs"] = s["runs"] + run_end.long()
-            s["run_successes"] = s["run_successes"] + (run_end & reached).long()
-            keep = run_end & moved
-            s["n_endpoints"] = s["n_endpoints"] + keep.long()
-            n = s["n_endpoints"].clamp(max=s["end_obs"].shape[1] - 1)
-            s["end_obs"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_obs, s["end_obs"][self._rows, n])
-            s["end_ag"][self._rows, n] = torch.where(keep.unsqueeze(-1), next_ag, s["end_ag"][self._rows, n])
-            if self.train:
-                with self.timer("reachability"):
-                    # a negative is a run that used its whole horizon Hl and missed (Section 4.3.3),
-                    # not one cut short by the env's time limit or termination
-                    self._learn_reachability(run_end, run_end & ~reached & limit, top)
-            self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
-            s["in_run"] = s["in_run"] & ~run_end
-            if not self.train:
-                # with tolerances (continuous goals) the end state can be within tolerance of both
-                # the start and the subgoal: a run that reached its subgoal is never "stuck"
-                stuck = run_end & ~moved & ~reached
+        stuck = self._advance_runs(step, env_terminated | env_truncated)
         if self.train and self.visited_goals is not None:
-            self.visited_goals.add(next_ag[acting], check=False)
+            self.visited_goals.add(nxt["achieved_goal"][acting], check=False)
 
         # success: an empty stack, or the env ending the episode on its own goal, reached in passing
         # during a run towards a subgoal (an env that terminates for another reason, e.g. a
         # third-party env's failure state, ends the episode as a failure)
-        reached_final = self.goal_achieved(next_ag, nxt["desired_goal"])
+        reached_final = self.goal_achieved(nxt["achieved_goal"], nxt["desired_goal"])
         success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
-        ended = (s["alive"] & failed) | success | env_truncated | env_terminated | stuck
-        low_step = None
+        ended = (s.alive & failed) | success | env_truncated | env_terminated | stuck
         if self.train:
-            low_step = TensorDict(
-                observation=obs, achieved_goal=ag, desired_goal=top, action=action,
-                next=TensorDict(observation=next_obs, achieved_goal=next_ag, desired_goal=top,
-                                reward=reached.float().unsqueeze(-1) - 1.0, terminated=reached.unsqueeze(-1),
-                                truncated=env_truncated.unsqueeze(-1),
-                                done=(reached | env_truncated).unsqueeze(-1), batch_size=[B], device=self.device),
-                batch_size=[B], device=self.device,
-            )
             with self.timer("her"):
-                self._write_low(low_step, acting, ended)
+                self._write_low(self._low_transition(step, env_truncated), acting, ended)
         self._td = nxt.select("observation", "achieved_goal", "desired_goal")
         if not bool(ended.any()):
             return None
+        return self._end_episodes(ended, success, failed, stuck, env_truncated)
+
+    def _advance_runs(self, step: _Step, env_ended: torch.Tensor) -> torch.Tensor:
+        """Record the step in each run; end the runs that reached their goal, hit the run limit or
+        the env's end: their reachable pairs, endpoints and pops. Returns the evaluation envs whose
+        run ended where it started (``stuck``: the episode fails)."""
+        s, acting, nxt = self.state, step.acting, step.next
+        next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
+        forward = step.action == self.env.forward_action if self.run_limit == "forward" else None
+        s.record_step(acting, self._rows, next_obs, next_ag, forward)
+        if self.run_limit == "forward":
+            limit = (s.run_forward >= self.low_horizon) | (s.run_len >= 2 * self.low_horizon)
+        else:
+            limit = s.run_len >= self.low_horizon
+        run_end = acting & (step.reached | limit | env_ended)
+        stuck = torch.zeros_like(run_end)
+        if not bool(run_end.any()):
+            return stuck
+        # a run "moved" if its end state's goal differs from its start's. Runs that did not (on MiniGrid,
+        # turns only) are not kept as endpoints, unlike the author's code, which keeps any change of
+        # the full state: such an endpoint would teach the high level that proposing its own cell
+        # costs one run, where the collector penalises that proposal as already achieved
+        moved = ~self.goal_achieved(s.run_ag[:, 0], next_ag)
+        s.end_runs(run_end, step.reached, run_end & moved, self._rows, next_obs, next_ag)
+        if self.train:
+            with self.timer("reachability"):
+                # a negative is a run that used its whole horizon Hl and missed (Section 4.3.3),
+                # not one cut short by the env's time limit or termination
+                self._learn_reachability(run_end, run_end & ~step.reached & limit, step.top)
+        self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
+        if not self.train:
+            # with tolerances (continuous goals) the end state can be within tolerance of both
+            # the start and the subgoal: a run that reached its subgoal is never "stuck"
+            stuck = run_end & ~moved & ~step.reached
+        return stuck
+
+    def _low_transition(self, step: _Step, env_truncated: torch.Tensor) -> TensorDictBase:
+        """The low level's transition of this tick: its goal is the subgoal it pursued, with
+        reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1)."""
+        nxt, B, reached = step.next, step.obs.shape[0], step.reached
+        return TensorDict(
+            observation=step.obs, achieved_goal=step.ag, desired_goal=step.top, action=step.action,
+            next=TensorDict(observation=nxt["observation"], achieved_goal=nxt["achieved_goal"],
+                            desired_goal=step.top, reward=reached.float().unsqueeze(-1) - 1.0,
+                            terminated=reached.unsqueeze(-1), truncated=env_truncated.unsqueeze(-1),
+                            done=(reached | env_truncated).unsqueeze(-1), batch_size=[B], device=self.device),
+            batch_size=[B], device=self.device,
+        )
+
+    def _end_episodes(self, ended, success, failed, stuck, env_truncated) -> TensorDictBase:
+        """Statistics of the episodes in ``ended``, their high-level expansion, and (training) a
+        reset of their envs in place."""
+        s = self.state
         stats = TensorDict(
             # goal proposals made (at most Hh: the (Hh+1)-th "not reachable" answer ends the episode
             # without one), as the author logs them and thesis Figure 5.8a counts them
-            success=success[ended], proposals=s["proposals"][ended].clamp(max=self.high_horizon), steps=s["steps"][ended],
-            runs=s["runs"][ended], run_successes=s["run_successes"][ended],
+            success=success[ended], proposals=s.proposals[ended].clamp(max=self.high_horizon), steps=s.steps[ended],
+            runs=s.runs[ended], run_successes=s.run_successes[ended],
             max_proposals=failed[ended] & ~success[ended], stuck=stuck[ended] & ~success[ended],
             time_limit=env_truncated[ended] & ~success[ended], batch_size=[int(ended.sum())],
         )
@@ -365,7 +390,7 @@ class HierarchicalCollector(BaseCollector):
             with self.timer("expansion"):
                 self._expand_high(ended)
         self.episodes += stats.shape[0]
-        s["alive"] = s["alive"] & ~ended
+        s.alive = s.alive & ~ended
         if self.reset_finished:
             # a partial reset returns the new episodes' first observations where ``_reset`` is set
             # and takes the other envs' entries from its input (EnvBase.reset fills entries missing
@@ -379,9 +404,9 @@ class HierarchicalCollector(BaseCollector):
     def _learn_reachability(self, run_end, run_failed, top):
         """Positive pairs of every run that ended (Section 4.3.3, Figure 4.2); the (start, goal)
         of runs that missed their goal are negatives, which only a learned classifier uses."""
-        s = self.s
-        runs = s["run_obs" if self._reach_key == "observation" else "run_ag"]
-        states, goals = run_reachable_pairs(runs[run_end], s["run_ag"][run_end], s["run_len"][run_end])
+        s = self.state
+        runs = s.run_obs if self._reach_key == "observation" else s.run_ag
+        states, goals = run_reachable_pairs(runs[run_end], s.run_ag[run_end], s.run_len[run_end])
         self.reachability.add(states, goals)
         if self._uses_negatives and bool(run_failed.any()):
             self.reachability.add_negative(runs[:, 0][run_failed], top[run_failed])
@@ -399,10 +424,10 @@ class HierarchicalCollector(BaseCollector):
     def _expand_high(self, ended):
         if self.high_buffer is None:
             return
-        s = self.s
-        endpoints = TensorDict(observation=s["end_obs"][ended], achieved_goal=s["end_ag"][ended],
-                               batch_size=[int(ended.sum()), s["end_obs"].shape[1]])
-        out = batched_high_level_transitions(endpoints, s["n_endpoints"][ended], estimator=self.estimator,
+        s = self.state
+        endpoints = TensorDict(observation=s.end_obs[ended], achieved_goal=s.end_ag[ended],
+                               batch_size=[int(ended.sum()), s.end_obs.shape[1]])
+        out = batched_high_level_transitions(endpoints, s.n_endpoints[ended], estimator=self.estimator,
                                              one_run_pairs=self.one_run_pairs)
         if out.batch_size[0]:
             self._write_high(out)
@@ -424,10 +449,10 @@ class HierarchicalCollector(BaseCollector):
         try:
             self._init_state()
             if on_tick is not None:
-                on_tick(self, self.s["alive"].clone())
+                on_tick(self, self.state.alive.clone())
             out = []
-            while bool(self.s["alive"].any()):
-                alive = self.s["alive"].clone()
+            while bool(self.state.alive.any()):
+                alive = self.state.alive.clone()
                 stats = self._tick()
                 if stats is not None:
                     out.append(stats)
@@ -465,7 +490,7 @@ class HierarchicalCollector(BaseCollector):
         out = OrderedDict(episodes=self.episodes, env_steps=self.env_steps, generator=self.generator.get_state(),
                           env=self.env.env_state())
         if self._td is not None:
-            out.update(s={k: v.clone() for k, v in self.s.items()}, stack=self.stack.state_dict(),
+            out.update(s=self.state.state_dict(), stack=self.stack.state_dict(),
                        td=self._td.to_dict())
         if self.her is not None:
             out["her"] = self.her.state_dict()
@@ -477,7 +502,7 @@ class HierarchicalCollector(BaseCollector):
         if "s" in state_dict:
             if self._td is None:
                 self._init_state()
-            self.s = {k: v.clone() for k, v in state_dict["s"].items()}
+            self.state.load_state_dict(state_dict["s"])
             self.stack.load_state_dict(state_dict["stack"])
             self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
         self.env.load_env_state(state_dict["env"])

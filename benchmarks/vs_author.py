@@ -1,0 +1,132 @@
+"""Side by side with the author's code: whole-process wall time of the same FourRooms 15x15 training.
+
+The author's ``train_lrgp.py`` (installed beside ours by ``../shared/tools/author-code.sh``, its
+defaults: FourRooms 15x15, B = 1, evaluation every 50 episodes on 50 test episodes) and our
+``train.py`` with its defaults and with the variants named by ``--ours``, each a fresh process,
+run in turn within each round (so a slow spell of the machine hits every program alike), for
+``--rounds`` rounds; it prints each program's median seconds per training episode (evaluation
+and start-up included) and its ratio to the author's. ``--to-success`` instead times our defaults
+to the first evaluation at test success >= 0.9 (``train.stop_at_success=0.9``) for each seed, and
+prints the episodes it took and the episodes per second beside the time.
+
+    ../shared/tools/author-code.sh LRGP_GIT GSM_GIT /tmp/author     # once
+    python benchmarks/vs_author.py --author /tmp/author --episodes 300 --rounds 3
+    python benchmarks/vs_author.py --author /tmp/author --to-success --seeds 0 1 2
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from lrgp_torchrl.utils.machine import describe_machine  # noqa: E402
+
+#: our variants: a name and the overrides it adds to ``python train.py env=minigrid_fourrooms``
+VARIANTS = {
+    "defaults": [],
+    "B=1": ["train.num_envs=1"],  # the thesis's one-episode-at-a-time protocol
+    "B=64": ["train.num_envs=64"],
+}
+AUTHOR_LINE = re.compile(r"Episode\s+(\d+):\s+([\d.]+)% Achieved")
+
+
+def run_author(author: Path, episodes: int, seed: int | None = None) -> tuple[float, list[tuple[int, float, float]]]:
+    """Wall time of the author's ``train_lrgp.py`` for ``episodes``, and its evaluations as
+    (episode, success, seconds since start)."""
+    cmd = [str(author / "venv/bin/python"), "-u", "train_lrgp.py", "--job_name", f"bench_{os.getpid()}",
+           "--n_episodes", str(episodes)]
+    if seed is not None:
+        cmd += ["--seed", str(seed)]
+    env = {**os.environ, "PYTHONPATH": str(author / "gsm")}
+    return _timed(cmd, author / "author", env, AUTHOR_LINE, scale=0.01)
+
+
+def run_ours(overrides: list[str], episodes: int | None) -> tuple[float, list[tuple[int, float, float]]]:
+    """Wall time of ``python train.py env=minigrid_fourrooms <overrides>``, whole process, and its
+    evaluations read back from the run's eval.csv (episode, test success, seconds since start)."""
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [sys.executable, "train.py", "env=minigrid_fourrooms", *overrides, f"hydra.run.dir={d}"]
+        if episodes is not None:
+            cmd.append(f"train.episodes={episodes}")
+        env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
+        wall, _ = _timed(cmd, ROOT, env, None)
+        evals = []
+        lines = (Path(d) / "eval.csv").read_text().splitlines()
+        head = lines[0].split(",")
+        for line in lines[1:]:
+            row = dict(zip(head, line.split(",")))
+            evals.append((int(row["episode"]), float(row["success_rate"]), float(row["wall_time_s"])))
+    return wall, evals
+
+
+def _timed(cmd, cwd, env, pattern, scale=1.0):
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    evals, tail = [], []
+    for line in proc.stdout:
+        tail = (tail + [line])[-20:]
+        if pattern is not None and (m := pattern.search(line)):
+            evals.append((int(m.group(1)), float(m.group(2)) * scale, time.perf_counter() - t0))
+    if proc.wait() != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{''.join(tail)}")
+    return time.perf_counter() - t0, evals
+
+
+def side_by_side(args) -> None:
+    names = ["author", *args.ours]
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for r in range(args.rounds):
+        for name in names:
+            if name == "author":
+                wall, _ = run_author(args.author, args.episodes)
+            else:
+                wall, _ = run_ours(VARIANTS[name], args.episodes)
+            times[name].append(wall)
+            print(f"round {r + 1} {name}: {wall:.1f} s", flush=True)
+    ref = statistics.median(times["author"])
+    print(f"\n{args.episodes} FourRooms 15x15 training episodes, evaluation every 50 on 50, whole process, "
+          f"median of {args.rounds} alternating rounds; {describe_machine()}\n")
+    print("| program | wall s (each round) | median s | s per training episode | author / this |")
+    print("|---|---|---|---|---|")
+    for name in names:
+        med = statistics.median(times[name])
+        label = "author's train_lrgp.py" if name == "author" else f"ours, {name}"
+        print(f"| {label} | {' / '.join(f'{t:.1f}' for t in times[name])} | {med:.1f} | "
+              f"{med / args.episodes:.3f} | {ref / med:.2f} |")
+
+
+def to_success(args) -> None:
+    print("| seed | wall s | episodes to >= 0.90 | episodes/s | test success |")
+    print("|---|---|---|---|---|")
+    for seed in args.seeds:
+        wall, evals = run_ours(["train.stop_at_success=0.9", f"seed={seed}"], None)
+        ep, sr, _ = evals[-1]
+        print(f"| {seed} | {wall:.1f} | {ep} | {ep / wall:.1f} | {sr:.2f} |", flush=True)
+    print(f"\nour defaults + train.stop_at_success=0.9 on FourRooms 15x15, whole process; {describe_machine()}")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--author", type=Path, required=True, help="DEST of author-code.sh (holds author/, gsm/, venv/)")
+    p.add_argument("--episodes", type=int, default=300)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--ours", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--to-success", action="store_true", help="time our defaults to test success 0.9 instead")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    args = p.parse_args(argv)
+    if not (args.author / "venv/bin/python").exists():
+        p.error(f"{args.author} has no venv/bin/python: run ../shared/tools/author-code.sh first")
+    (to_success if args.to_success else side_by_side)(args)
+
+
+if __name__ == "__main__":
+    main()
