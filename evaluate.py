@@ -75,16 +75,15 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
     """
     run_dir, config_path, ckpt_path = _check_run_dir(run_dir)
     import torch
-    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    from lrgp_torchrl.config import Config, ConfigError, validate
+    from lrgp_torchrl.config import ConfigError, load_saved_config, validate
     from lrgp_torchrl.training.checkpoint import load_checkpoint
     from lrgp_torchrl.training.learners import FlatLearner, LRGPLearner
 
     try:
-        cfg = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(config_path))
-    except (OmegaConfBaseException, OSError, ValueError) as err:
+        cfg = load_saved_config(config_path)
+    except (ConfigError, OmegaConfBaseException, OSError, ValueError) as err:
         raise EvaluationError(f"cannot read {config_path}: {err}") from None
     if episodes is None:
         episodes = int(cfg.eval.episodes)

@@ -3,14 +3,14 @@
 Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_agent``:
 
 - ``stock``: the plain stock pipeline (``AdamW`` default, ``SoftUpdate.step``);
-- ``lean``: the stock loss module with a fused AdamW and one foreach soft update (``fused=False``);
+- ``lean``: the stock loss module with a fused AdamW and one foreach soft update (``update_path="lean"``);
 - ``lean+novmap`` (SAC only): ``lean`` with ``deactivate_vmap=True`` on the stock SACLoss;
 - ``fused``: the default: ``lean`` plus the fused loss arithmetic of
   ``lrgp_torchrl.modules.fused`` (same losses and gradients, fewer and larger ops, gradients
   written by hand instead of through autograd);
 - ``fused+compile``: ``fused`` with its arithmetic handed to ``torch.compile`` (``compile=True``);
 - ``stock+compile``: ``lean`` plus ``torch.compile`` of the stock loss forward and backward
-  (``compile=True, fused=False``);
+  (``compile=True, update_path="lean"``);
 - ``stock+compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch with autograd (no TensorDict, no loss module).
 
@@ -142,13 +142,13 @@ def raw_update(algorithm: str, batch: TensorDict):
 
 
 SETTINGS = {
-    "stock": dict(lean=False),
-    "lean": dict(fused=False),
-    "lean+novmap": dict(deactivate_vmap=True, fused=False),
+    "stock": dict(update_path="stock"),
+    "lean": dict(update_path="lean"),
+    "lean+novmap": dict(deactivate_vmap=True, update_path="lean"),
     "fused": dict(),
     "fused+compile": dict(compile=True),
-    "stock+compile": dict(compile=True, fused=False),
-    "stock+compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}, fused=False),
+    "stock+compile": dict(compile=True, update_path="lean"),
+    "stock+compile+simd1": dict(compile={"options": {"cpp.simdlen": 1}}, update_path="lean"),
 }
 
 

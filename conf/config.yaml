@@ -11,36 +11,12 @@ defaults:
   - logger: csv
   - _self_
 
-seed: 0
-device: cpu
-resume: null
-# torch intra-op threads per run; 0: the cores this process may use, shared out among the jobs a
-# launcher runs side by side (hydra/launcher=joblib_local with n_jobs=2 on 2 cores: 1 each)
-threads: 0
-
+# Every key's default and meaning is in one place, the schema (lrgp_torchrl/config.py); this file and the
+# group files set only what differs from it. `python train.py --cfg job` prints the whole composed config.
+# The defaults a newcomer gets: B = 16 parallel training episodes (train.num_envs; the thesis's protocol
+# is train.num_envs=1), torch threads = the usable cores (threads=0), a checkpoint every 2 minutes.
 train:
   episodes: ${env.episodes}
-  # parallel training episodes B (one batched env; docs/results.md: B = 16 learns as well per episode
-  # as B = 1 on Empty and FourRooms, and faster); the thesis's protocol is train.num_envs=1
-  num_envs: 16
-  checkpoint_every: 1000
-  # and whenever this many minutes passed since the last one (0: off): a killed run loses at most ~2 min
-  checkpoint_minutes: 2.0
-  progress: auto
-  log_every: 50
-  # stop after the first evaluation with test success >= this (null: train all episodes)
-  stop_at_success: null
-
-eval:
-  every: 50
-  episodes: 50
-  seed_offset: 10000
-
-exploration:
-  schedule: exponential
-  start: 0.65
-  end: 0.1
-  decay: 0.9994
 
 hydra:
   run:

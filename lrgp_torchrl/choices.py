@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 __all__ = ["PROGRAM_ALGORITHMS", "AGENT_ALGORITHMS", "DISCRETE_ACTION_AGENTS", "CONTINUOUS_ACTION_AGENTS",
            "LOW_AGENT_CHOICES", "HER_STRATEGIES", "ESTIMATORS", "REACHABILITY", "RUN_LIMITS", "TEST_RETRY_RULES",
-           "RETRY_NOISE", "LOGGER_BACKENDS", "PROGRESS_MODES", "EXPLORATION_SCHEDULES", "BUILTIN_ENVS", "EnvFacts"]
+           "RETRY_NOISE", "UPDATE_PATHS", "LOGGER_BACKENDS", "PROGRESS_MODES", "EXPLORATION_SCHEDULES", "BUILTIN_ENVS", "EnvFacts"]
 
 #: what ``python train.py`` trains: LRGP (thesis Chapter 4) or a flat baseline (Section 5.3)
 PROGRAM_ALGORITHMS = ("lrgp", "ddqn", "ddqn_her", "sac", "sac_her")
@@ -33,6 +33,11 @@ RUN_LIMITS = ("actions", "forward")
 TEST_RETRY_RULES = ("not_allowed", "penalised", "direct")
 #: evaluation: how a retried proposal is drawn
 RETRY_NOISE = ("uniform", "policy")
+#: how an agent's update is computed (:func:`lrgp_torchrl.modules.make_agent`): "fused" (DDQN/SAC
+#: arithmetic of lrgp_torchrl.modules.fused, fused AdamW, one foreach soft update; other algorithms
+#: get "lean"), "lean" (the stock TorchRL loss module, fused AdamW, one foreach soft update) or
+#: "stock" (the stock loss, AdamW and SoftUpdate.step as TorchRL ships them)
+UPDATE_PATHS = ("fused", "lean", "stock")
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 PROGRESS_MODES = ("auto", "bar", "lines", "none")
 EXPLORATION_SCHEDULES = ("exponential", "linear")

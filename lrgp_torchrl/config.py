@@ -14,13 +14,19 @@ from typing import Any, Optional
 
 from omegaconf import MISSING
 
-__all__ = ["Config", "validate", "register_configs", "ConfigError"]
+__all__ = ["Config", "validate", "register_configs", "ConfigError", "uses_her", "load_saved_config"]
 
 # the choices live in lrgp_torchrl/choices.py (torch-free), shared with the code that acts on them
 from .choices import (AGENT_ALGORITHMS as AGENTS, BUILTIN_ENVS, CONTINUOUS_ACTION_AGENTS,  # noqa: E402
                       DISCRETE_ACTION_AGENTS, ESTIMATORS, EXPLORATION_SCHEDULES, HER_STRATEGIES, LOGGER_BACKENDS,
                       LOW_AGENT_CHOICES, PROGRAM_ALGORITHMS as ALGORITHMS, PROGRESS_MODES, REACHABILITY,
-                      RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES)
+                      RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES, UPDATE_PATHS)
+
+
+def uses_her(algorithm: str) -> bool:
+    """Whether ``algorithm`` relabels its low-level transitions with HER: LRGP (Section 4.3.1) and
+    the ``*_her`` flat baselines (the one place this is decided)."""
+    return algorithm == "lrgp" or algorithm.endswith("_her")
 
 
 class ConfigError(ValueError):
@@ -63,6 +69,8 @@ class EnvConfig:
 @dataclass
 class AgentConfig:
     algorithm: str = MISSING
+    #: discount; the low level's is env.gamma (conf/agent.low), the high level's stays 1.0 whatever the
+    #: env's (the high hierarchy's gamma, Section 4.3.2; only the Bellman estimator reads it)
     gamma: float = 1.0
     tau: float = 0.005
     hidden: list = field(default_factory=lambda: [128, 128, 128, 128])
@@ -70,17 +78,20 @@ class AgentConfig:
     #: SAC entropy weight (thesis: fixed 1)
     alpha: float = 1.0
     fixed_alpha: bool = True
+    #: replay capacity (thesis Tables A.1/A.4: 5e5 for the low level; A.2: 1e6 for the high level)
     buffer_size: int = 500_000
     batch_size: int = 256
     #: network updates per training episode
     updates_per_episode: int = 5
     #: torch.compile the update: the fused arithmetic (below) if it applies, else the stock loss.
-    #: Opt-in: needs a C++ compiler; the first run on a machine builds for 7-20 s per agent on 2
-    #: CPU cores (cached on disk after); SAC updates about a fifth cheaper (docs/speed.md)
-    compile: bool = False
-    #: fused update arithmetic for DDQN / SAC (same losses as the stock TorchRL modules, fewer ops;
-    #: lrgp_torchrl/modules/fused.py); other algorithms always run their stock loss
-    fused: bool = True
+    #: null: wherever a C++ compiler is present (a failed build falls back to eager, with a
+    #: warning). The first run on a machine builds for 7-20 s per agent on 2 CPU cores (cached on
+    #: disk after); SAC updates about a fifth cheaper (docs/speed.md)
+    compile: Optional[bool] = False
+    #: how updates are computed: "fused" (DDQN / SAC arithmetic of lrgp_torchrl/modules/fused.py,
+    #: the same losses as the stock TorchRL modules in fewer ops; other algorithms run "lean"),
+    #: "lean" (the stock loss with the fused AdamW and one foreach soft update) or "stock"
+    update_path: str = "fused"
     #: extra keyword arguments of the agent factory (e.g. exploration noise of TD3/DDPG)
     kwargs: dict = field(default_factory=dict)
 
@@ -120,7 +131,8 @@ class LRGPConfig:
 
 @dataclass
 class HERConfig:
-    enabled: bool = True
+    """HER's goal relabelling (thesis Algorithm 2.4) of the low level's transitions. Whether it runs
+    is the algorithm's: LRGP and the ``*_her`` baselines (:func:`uses_her`)."""
     strategy: str = "future"
     #: relabelled goals per real transition (thesis: one-to-one)
     n_relabel: int = 1
@@ -173,7 +185,8 @@ class LoggerConfig:
 
 @dataclass
 class Config:
-    algorithm: str = "lrgp"
+    #: what is trained (lrgp_torchrl.choices.PROGRAM_ALGORITHMS): set by the algo group (algo=...)
+    algorithm: str = MISSING
     seed: int = 0
     device: str = "cpu"
     #: a run directory to resume
@@ -300,6 +313,7 @@ def validate(cfg, choices: dict | None = None) -> None:
         _positive(f"{p}.buffer_size", a.buffer_size)
         _positive(f"{p}.batch_size", a.batch_size)
         _positive(f"{p}.updates_per_episode", a.updates_per_episode, allow_zero=True)
+        _choice(f"{p}.update_path", a.update_path, UPDATE_PATHS)
         if a.algorithm == "sac":
             _positive(f"{p}.alpha", a.alpha)  # SAC keeps log(alpha)
         if not a.hidden or any((not isinstance(h, int)) or h < 1 for h in a.hidden):
@@ -307,10 +321,6 @@ def validate(cfg, choices: dict | None = None) -> None:
     h = cfg.her
     _choice("her.strategy", h.strategy, HER_STRATEGIES)
     _positive("her.n_relabel", h.n_relabel)
-    if cfg.algorithm != "lrgp" and bool(h.enabled) != cfg.algorithm.endswith("_her"):
-        flat = cfg.algorithm.removesuffix("_her")
-        _fail("her.enabled", f"{h.enabled} contradicts algorithm={cfg.algorithm!r}; choose the baseline with "
-                             f"algo={flat} or algo={flat}_her (not by overriding 'algorithm' or 'her.enabled')")
     if cfg.algorithm == "lrgp":
         lr = cfg.lrgp
         _positive("lrgp.low_horizon", lr.low_horizon)
@@ -330,6 +340,10 @@ def validate(cfg, choices: dict | None = None) -> None:
         _fail("agent.low.algorithm", f"algo={cfg.algorithm} trains the flat agent agent.low, which must be "
                                      f"{flat!r}, got {cfg.agent.low.algorithm!r}")
     if choices:  # Hydra's group choices: a group file must not be contradicted by an override
+        algo = choices.get("algo")
+        if algo is not None and algo != cfg.algorithm:
+            _fail("algorithm", f"is set by the algo group (algo={algo}); choose the algorithm with "
+                               f"algo={cfg.algorithm}, not by overriding 'algorithm'")
         for level in ("high", "low"):
             chosen = choices.get(f"agent.{level}")
             if chosen is not None and chosen != cfg.agent[level].algorithm:
@@ -415,7 +429,9 @@ def validate_all(cfg, choices: dict | None = None) -> None:
 #: the keys a resume may override: how long, how often to evaluate / checkpoint / report, threads
 RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.checkpoint_minutes", "train.progress", "train.log_every",
                       "train.stop_at_success",
-                      "eval.every", "threads", "logger.kwargs")
+                      "eval.every", "threads", "logger.kwargs",
+                      # evaluation-only rules: they change no training state
+                      "lrgp.test_retry", "lrgp.retry_noise")
 
 
 #: config groups and the saved key that records each one's choice (a resume may repeat, not change them)
@@ -461,6 +477,27 @@ def _same_as_saved(original, override: str, key: str) -> bool:
     return value == saved
 
 
+def load_saved_config(path):
+    """The config a run saved (``<run dir>/config.yaml``) on the current schema. Keys of older
+    versions are mapped: ``her.enabled`` (now decided by the algorithm: :func:`uses_her`; a saved
+    value that disagrees is refused) and ``agent.*.fused`` (now ``agent.*.update_path``)."""
+    from omegaconf import OmegaConf
+
+    saved = OmegaConf.load(path)
+    her = saved.get("her")
+    if her is not None and "enabled" in her:
+        if bool(her.enabled) != uses_her(str(saved.get("algorithm", "lrgp"))):
+            _fail("her.enabled", f"{path} says {her.enabled} for algorithm={saved.get('algorithm')!r}, which "
+                                 f"this version cannot run (HER is on for lrgp and the *_her baselines only)")
+        del her["enabled"]
+    for level in ("high", "low"):
+        agent = OmegaConf.select(saved, f"agent.{level}")
+        if agent is not None and "fused" in agent:
+            agent.update_path = "fused" if agent.fused else "lean"
+            del agent["fused"]
+    return OmegaConf.merge(OmegaConf.structured(Config), saved)
+
+
 def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     """The config and run directory of this invocation. Without ``resume``: ``cfg`` and Hydra's
     output dir. With ``resume=<run dir>``: the saved config of that run, with this command's
@@ -479,7 +516,7 @@ def resolve_resume(cfg, output_dir: str, overrides: list[str]):
     if not saved.is_file() or not (run_dir / "checkpoints" / "last.pt").is_file():
         raise FileNotFoundError(f"resume={cfg.resume!r}: not a run directory with config.yaml and "
                                 f"checkpoints/last.pt")
-    original = OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(saved))
+    original = load_saved_config(saved)
     group_choices = _saved_group_choices(run_dir)
     keep = []
     for o in overrides:

@@ -74,7 +74,7 @@ BAD_VALUES = {
     "ddqn_high_on_pendulum": (["env=pendulum", "agent.high=ddqn"], "agent.high.algorithm"),
     "sac_on_minigrid": (["algo=sac"], "algorithm"),
     "ddqn_her_on_pendulum": (["algo=ddqn_her", "env=pendulum"], "algorithm"),
-    "her_contradicts_algo": (["algo=sac_her", "env=pendulum", "her.enabled=false"], "her.enabled"),
+    "update_path_unknown": (["agent.low.update_path=faster"], "agent.low.update_path"),
     "flat_agent_not_the_algo": (["algo=sac", "env=pendulum", "agent.low.algorithm=td3"], "agent.low.algorithm"),
 }
 
@@ -135,3 +135,79 @@ def test_the_built_in_envs_facts_are_those_of_the_built_envs(name):
     target = env.__class__.__init__ if name == "pendulum" else (factory.__init__ if isinstance(factory, type) else factory)
     assert ("size" in inspect.signature(target).parameters) == facts.sized
     env.close(raise_if_closed=False)
+
+
+def _yaml_files_and_schema_paths():
+    """Every conf/ YAML file but the env group's, with the schema path its keys live under ('' for
+    the root). An env file is that env's whole table of learning parameters (thesis Tables A.3 and
+    A.5, or ours, documented in it), written out in full so that it reads as one table and a change
+    of a schema default cannot alter a published setting unseen."""
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    yield conf / "config.yaml", ""
+    for group, path in (("agent.high", "agent.high"), ("agent.low", "agent.low"), ("algo", ""),
+                        ("logger", "logger")):
+        for f in sorted((conf / group).glob("*.yaml")):
+            yield f, path
+
+
+def _leaves(tree: dict, prefix=""):
+    for key, value in tree.items():
+        if key in ("defaults", "hydra") and not prefix:
+            continue
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict) and value:
+            yield from _leaves(value, full)
+        else:
+            yield full, value
+
+
+@pytest.mark.parametrize("path,where", list(_yaml_files_and_schema_paths()),
+                         ids=lambda x: f"{x.parent.name}/{x.name}" if isinstance(x, Path) else None)
+def test_yaml_files_do_not_restate_the_schema_defaults(path, where):
+    """Each default has one home, the schema in lrgp_torchrl/config.py: a conf/ YAML file sets only
+    what its choice changes (or interpolates), so that a default changed there is changed everywhere."""
+    from omegaconf import OmegaConf
+
+    from lrgp_torchrl.config import Config
+
+    schema = OmegaConf.to_container(OmegaConf.structured(Config), resolve=False, throw_on_missing=False)
+    absent = object()
+
+    def default_at(full):
+        node = schema
+        for part in full.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return absent
+            node = node[part]
+        return node
+
+    restated = []
+    for key, value in _leaves(OmegaConf.to_container(OmegaConf.load(path), resolve=False)):
+        full = f"{where}.{key}" if where else key
+        if isinstance(value, str) and value.startswith("${"):
+            continue  # an interpolation: the value comes from elsewhere
+        default = default_at(full)
+        if default is not absent and value == default:
+            restated.append(f"{full}: {value!r}")
+    assert not restated, f"{path.name} restates schema defaults: {restated}"
+
+
+def test_a_run_saved_by_an_older_version_loads_on_the_current_schema(tmp_path):
+    """``her.enabled`` (now the algorithm's) and ``agent.*.fused`` (now ``agent.*.update_path``) of
+    configs saved before are mapped; a saved HER setting this version cannot run is refused."""
+    from omegaconf import OmegaConf
+
+    from lrgp_torchrl.config import load_saved_config
+
+    old = OmegaConf.to_container(composed("algo=ddqn_her"), resolve=True)
+    old["her"]["enabled"] = True
+    old["agent"]["low"]["fused"] = False
+    del old["agent"]["low"]["update_path"]
+    (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml(old))
+    cfg = load_saved_config(tmp_path / "config.yaml")
+    assert "enabled" not in cfg.her and cfg.agent.low.update_path == "lean" and cfg.algorithm == "ddqn_her"
+    validate(cfg)
+    old["her"]["enabled"] = False  # ddqn_her without HER: not a run this version has
+    (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml(old))
+    with pytest.raises(ConfigError, match="her.enabled"):
+        load_saved_config(tmp_path / "config.yaml")

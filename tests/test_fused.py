@@ -101,7 +101,7 @@ def test_fused_and_stock_agents_train_to_the_same_parameters(algo, action_spec, 
     agents = []
     for fused in (True, False):
         torch.manual_seed(0)
-        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, fused=fused, **kwargs))
+        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, update_path="fused" if fused else "lean", **kwargs))
     assert agents[0].fused and not agents[1].fused
     for step in range(200):  # long enough for a systematic gradient difference to show under Adam
         for agent in agents:
@@ -132,8 +132,8 @@ def test_settings_outside_the_fused_arithmetic_fall_back_to_the_stock_loss():
     assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, loss_function="smooth_l1").fused
     assert make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, fixed_alpha=False).fused  # learned alpha: fused
     assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, skip_done_states=True).fused
-    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, lean=False).fused
-    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True, fused=False).fused
+    assert not make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, update_path="stock").fused
+    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True, update_path="lean").fused
 
 
 def test_fused_update_refuses_what_it_does_not_handle_naming_the_setting():
@@ -218,3 +218,47 @@ def test_compiled_fused_update_trains_to_the_eager_parameters(algo, action_spec)
         for (k, a), (_, b) in zip(agents[0].state_dict().items(), agents[1].state_dict().items()):
             if isinstance(a, torch.Tensor):
                 torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=f"{algo}, seed {seed}: {k} differs")
+
+
+def test_compile_auto_compiles_where_a_cpp_compiler_is_present(monkeypatch):
+    """``compile=None`` (auto) compiles only where inductor finds a C++ compiler."""
+    from lrgp_torchrl.modules import fused
+
+    with monkeypatch.context() as m:
+        m.setenv("PATH", "/nonexistent")
+        m.delenv("CXX", raising=False)
+        assert fused.compiler_available() is None and fused.resolve_compile(None) is False
+        m.setenv("CXX", "/bin/sh")  # any executable named by $CXX counts
+        assert fused.compiler_available() == "/bin/sh"
+    monkeypatch.setattr(fused, "compiler_available", lambda: None)
+    assert not make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=None).compiled
+    monkeypatch.setattr(fused, "compiler_available", lambda: "/usr/bin/g++")
+    assert make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=None).compiled
+    assert make_agent("ddqn", OBS, GOAL, Categorical(3), hidden=SMALL, compile=True).compiled
+
+
+@pytest.mark.parametrize("fused_", [True, False], ids=["fused", "stock"])
+def test_a_failed_compile_falls_back_to_the_eager_update(monkeypatch, caplog, fused_):
+    """A build that fails (here: a compiler that raises) warns once and trains exactly as eager."""
+    from lrgp_torchrl.modules import fused
+
+    def broken_compile(fn, **kwargs):
+        def build_fails(*args, **kw):
+            raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
+        return build_fails
+
+    monkeypatch.setattr(fused.torch, "compile", broken_compile)
+    agents = []
+    for compile in (True, False):
+        torch.manual_seed(0)
+        agents.append(make_agent("sac", OBS, GOAL, GRID_GOALS, hidden=SMALL, compile=compile, update_path="fused" if fused_ else "lean"))
+    with caplog.at_level("WARNING", logger="lrgp_torchrl.modules.fused"):
+        for step in range(3):
+            for agent in agents:
+                torch.manual_seed(step)
+                agent.update(batch_for(GRID_GOALS, seed=step))
+    warnings = [r for r in caplog.records if "torch.compile failed" in r.getMessage()]
+    assert len(warnings) == 1 and "InvalidCxxCompiler" in warnings[0].getMessage()
+    for (k, a), (_, b) in zip(agents[0].state_dict().items(), agents[1].state_dict().items()):
+        if isinstance(a, torch.Tensor):
+            torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)

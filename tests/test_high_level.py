@@ -266,7 +266,7 @@ def test_transform_padded_batch_with_mask_and_a_stock_loss_trains_on_it():
 
     obs = Bounded(-3.0, 3.0, shape=(3,))
     goal = Bounded(-3.0, 3.0, shape=(2,))
-    agent = make_agent("sac", obs, goal, goal, hidden=(16,), fused=False)
+    agent = make_agent("sac", obs, goal, goal, hidden=(16,), update_path="lean")
     before = [p.detach().clone() for p in agent.loss_module.parameters()]
     losses = agent.update(rb.sample())
     assert all(torch.isfinite(v).all() for v in losses.values())

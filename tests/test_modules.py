@@ -217,9 +217,9 @@ def test_update_lowers_the_loss_on_a_fixed_batch(env, algo):
     assert agent.update_count == 61
 
 
-@pytest.mark.parametrize("lean", [True, False])
-def test_target_network_moves_by_tau(env, lean):
-    agent = low_agent(env, hidden=SMALL, tau=0.1, lean=lean)
+@pytest.mark.parametrize("update_path", ["fused", "lean", "stock"])
+def test_target_network_moves_by_tau(env, update_path):
+    agent = low_agent(env, hidden=SMALL, tau=0.1, update_path=update_path)
     loss = agent.loss_module
     src = loss.value_network_params.flatten_keys()
     tgt = loss.target_value_network_params.flatten_keys()

@@ -287,7 +287,8 @@ BAD = {
     "wrong_nested_key": (["train.foo=1"], "train.foo"),
     "wrong_type": (["train.episodes=abc"], "train.episodes"),
     "unknown_env": (["env.name=nope"], "env.name"),
-    "algorithm_without_algo_group": (["algorithm=ddqn"], "her.enabled"),
+    "algorithm_without_algo_group": (["algorithm=ddqn"], "algo=ddqn"),
+    "her_enabled_is_the_algorithms": (["her.enabled=false"], "her.enabled"),
     **({} if torch.cuda.is_available() else {"cuda_without_cuda": (["device=cuda"], "device")}),
     **({} if __import__("importlib").util.find_spec("wandb") else {"wandb_not_installed": (["logger=wandb"], "logger.backend")}),
     **({} if __import__("importlib").util.find_spec("gymnasium_robotics")
@@ -349,6 +350,9 @@ def test_resume_rejects_overrides_of_what_the_run_was_trained_with(tmp_path):
     cfg = OmegaConf.create({"resume": str(run)})
     merged, run_dir = resolve_resume(cfg, "ignored", ["train.episodes=99", "eval.every=10", "threads=2"])
     assert merged.train.episodes == 99 and merged.eval.every == 10 and run_dir == str(run)
+    # evaluation-only rules change no training state: a resume may evaluate under another one
+    merged, _ = resolve_resume(cfg, "ignored", ["lrgp.test_retry=direct", "lrgp.retry_noise=policy"])
+    assert merged.lrgp.test_retry == "direct" and merged.lrgp.retry_noise == "policy"
     for override in ("seed=3", "env.size=9", "eval.episodes=20", "train.num_envs=2", "agent.low.hidden=[64]",
                      "algo=sac"):
         with pytest.raises(ConfigError, match=override.split("=")[0].replace(".", r"\.")):

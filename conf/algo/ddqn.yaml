@@ -3,7 +3,3 @@
 defaults:
   - override /agent.low: ddqn
 algorithm: ddqn
-her:
-  enabled: false
-  strategy: future
-  n_relabel: 1

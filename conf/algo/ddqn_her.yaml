@@ -3,7 +3,3 @@
 defaults:
   - override /agent.low: ddqn
 algorithm: ddqn_her
-her:
-  enabled: true
-  strategy: future
-  n_relabel: 1

@@ -3,7 +3,3 @@
 defaults:
   - override /agent.low: sac
 algorithm: sac
-her:
-  enabled: false
-  strategy: future
-  n_relabel: 1

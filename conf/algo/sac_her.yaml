@@ -3,7 +3,3 @@
 defaults:
   - override /agent.low: sac
 algorithm: sac_her
-her:
-  enabled: true
-  strategy: future
-  n_relabel: 1

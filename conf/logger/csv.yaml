@@ -1,3 +1,1 @@
 # torchrl csv logger
-backend: csv
-project: lrgp_torchrl

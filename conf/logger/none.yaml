@@ -1,3 +1,2 @@
 # no logger (eval.csv and summary.json are still written)
 backend: none
-project: lrgp_torchrl

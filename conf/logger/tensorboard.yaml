@@ -1,3 +1,2 @@
 # torchrl tensorboard logger
 backend: tensorboard
-project: lrgp_torchrl

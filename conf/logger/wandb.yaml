@@ -1,3 +1,2 @@
 # torchrl wandb logger
 backend: wandb
-project: lrgp_torchrl

@@ -18,13 +18,13 @@ Lean updates: by default the optimiser is the fused AdamW kernel, the soft updat
 and SAC compute their losses through :mod:`lrgp_torchrl.modules.fused`: the same losses and
 gradients as the stock ``DQNLoss``/``SACLoss`` (tested), from the same parameter tensors, with
 fewer and larger ops; their ``act`` goes through the same fused networks (same random draws as the
-stock policy modules). ``fused=False`` runs the stock loss modules and policies. The finiteness
+stock policy modules). ``update_path="lean"`` runs the stock loss modules and policies. The finiteness
 check of the loss reads the value back on the host every ``check_every`` updates only (every
 update on CPU, where a read costs nothing) and still names the update that failed.
 ``compile=True`` hands the fused arithmetic to ``torch.compile`` (inductor fuses its elementwise
 ops around the matrix products; opt-in: with an empty inductor cache, once per machine, the first
 update builds for 7-20 s on 2 CPU cores, later runs load the kernels in a few seconds; SAC's
-update is then about a fifth cheaper: docs/speed.md); with ``fused=False`` it compiles the stock
+update is then about a fifth cheaper: docs/speed.md); with ``update_path="lean"`` it compiles the stock
 loss forward and backward instead (slower than the fused arithmetic for SAC on this project's CPU).
 ``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). Compiled fused
 agents of the same network shapes share one graph (the parameters are its inputs); compiled stock
@@ -49,7 +49,8 @@ from torchrl.objectives import DDPGLoss, DQNLoss, SACLoss, SoftUpdate, TD3Loss
 from ..choices import AGENT_ALGORITHMS as ALGORITHMS
 from ..choices import CONTINUOUS_ACTION_AGENTS as CONTINUOUS_ALGORITHMS
 from ..choices import DISCRETE_ACTION_AGENTS as DISCRETE_ALGORITHMS
-from .fused import fused_update, unsupported_reason
+from ..choices import UPDATE_PATHS
+from .fused import _CompiledOrEager, fused_update, resolve_compile, unsupported_reason
 from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
 
 __all__ = ["Agent", "make_agent", "ALGORITHMS", "DISCRETE_ALGORITHMS", "CONTINUOUS_ALGORITHMS"]
@@ -77,9 +78,8 @@ class Agent(nn.Module):
 
     def __init__(self, *, name: str, algorithm: str, policy: TensorDictModule, greedy: TensorDictModule,
                  loss_module, optimizer: torch.optim.Optimizer, target_updater: SoftUpdate,
-                 action_spec: TensorSpec, egreedy: EGreedyModule | None = None, foreach_target_update: bool = True,
-                 compile: bool | dict = False, check_every: int | None = None, policy_delay: int = 1,
-                 fused: bool = False):
+                 action_spec: TensorSpec, egreedy: EGreedyModule | None = None, update_path: str = "lean",
+                 compile: bool | dict | None = False, check_every: int | None = None, policy_delay: int = 1):
         super().__init__()
         self.name, self.algorithm = name, algorithm
         self.policy, self.greedy, self.loss_module = policy, greedy, loss_module
@@ -100,9 +100,15 @@ class Agent(nn.Module):
         self._pending = 0  # updates logged in _finite_log since the last check
         if not target_updater.initialized:
             target_updater.init_()
-        self.foreach_target_update = foreach_target_update
-        self._foreach = self._foreach_lists() if foreach_target_update else None
-        # with compile, the fused arithmetic is what gets compiled (the stock loss if not fused)
+        if update_path not in UPDATE_PATHS:
+            raise ValueError(f"{name}: update_path must be one of {UPDATE_PATHS}, got {update_path!r}")
+        #: one foreach lerp for the soft update ("fused" and "lean"); SoftUpdate.step ("stock")
+        self.foreach_target_update = update_path != "stock"
+        self._foreach = self._foreach_lists() if self.foreach_target_update else None
+        fused = update_path == "fused"
+        # with compile, the fused arithmetic is what gets compiled (the stock loss if not fused);
+        # None (auto): compile where a C++ compiler is present
+        compile = resolve_compile(compile)
         self._fused = _fused_or_none(loss_module, compile, name) if fused else None
         # acting through the fused networks too: same networks, same random draws as the stock
         # policy modules, without their TensorDict and distribution machinery (per env step)
@@ -111,7 +117,7 @@ class Agent(nn.Module):
             self._loss_backward = self._fused
         elif compile:
             kwargs = compile if isinstance(compile, dict) else {}
-            self._loss_backward = torch.compile(self._loss_backward_eager, **kwargs)
+            self._loss_backward = _CompiledOrEager(self._loss_backward_eager, **kwargs)
         else:
             self._loss_backward = self._loss_backward_eager
         self.compiled = bool(compile)
@@ -303,7 +309,7 @@ def _check_action_space(algorithm: str, action_spec: TensorSpec):
 
 def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name: str = "agent", gamma: float = 1.0,
                tau: float = 0.005, hidden: Sequence[int] = (128, 128, 128, 128), lr: float = 3e-4, alpha: float = 1.0,
-               fixed_alpha: bool = True, device="cpu", compile: bool | dict = False, lean: bool = True, fused: bool = True,
+               fixed_alpha: bool = True, device="cpu", compile: bool | dict | None = False, update_path: str = "fused",
                **algo_kwargs) -> Agent:
     """Build an :class:`Agent` (defaults: thesis Appendix A, Tables A.1, A.2, A.4).
 
@@ -317,14 +323,18 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         gamma, tau, hidden, lr: discount, soft-update rate, hidden widths, AdamW learning rate.
         alpha, fixed_alpha: SAC's entropy weight (thesis: fixed at 1).
         device: where the networks live.
-        compile: ``torch.compile`` the update: the fused arithmetic if ``fused`` applies, else
+        compile: ``torch.compile`` the update: the fused arithmetic if it applies, else
             the stock loss forward and backward (a dict: keyword arguments of ``torch.compile``,
-            e.g. ``{"options": {"cpp.simdlen": 1}}``). Compiling takes 7-30 s on 2 CPU cores with
-            an empty inductor cache; see ``benchmarks/update_speed.py`` for when it pays.
-        lean: fused AdamW and a single foreach soft update (``False``: the plain stock
-            ``AdamW`` and ``SoftUpdate.step``, for comparison).
-        fused: DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`
-            (needs ``lean``; other algorithms run their stock loss).
+            e.g. ``{"options": {"cpp.simdlen": 1}}``); None: where a C++ compiler is present. A
+            build that fails falls back to the eager update with one warning. Compiling takes
+            7-30 s on 2 CPU cores with an empty inductor cache; see ``benchmarks/update_speed.py``
+            for when it pays.
+        update_path: how updates are computed (``lrgp_torchrl.choices.UPDATE_PATHS``): ``"fused"``
+            (DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`, with the
+            fused AdamW kernel and one foreach soft update; other algorithms, and DDQN/SAC
+            settings it does not handle, run as ``"lean"``), ``"lean"`` (the stock TorchRL loss
+            module with the fused AdamW and one foreach soft update) or ``"stock"`` (the stock
+            loss, ``AdamW`` and ``SoftUpdate.step`` as TorchRL ships them, for comparison).
 
     Algorithm options (``algo_kwargs``):
         ddqn: ``epsilon`` (initial, default 0.65: the schedule's start), ``loss_function`` ("l2").
@@ -335,6 +345,8 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         all: ``check_every`` (updates between host reads of the finiteness flag; default 1 on
             CPU, 100 elsewhere), ``weight_decay`` (AdamW default 0.01).
     """
+    if update_path not in UPDATE_PATHS:
+        raise ValueError(f"update_path must be one of {UPDATE_PATHS}, got {update_path!r}")
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} for action space {type(action_spec).__name__}; "
                          f"choose one of {list(ALGORITHMS)}")
@@ -410,9 +422,9 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
     if egreedy is not None:
         egreedy.to(device)
     params = [p for p in loss.parameters() if p.requires_grad]
-    opt_kwargs = {"fused": True} if lean else {}
+    opt_kwargs = {"fused": True} if update_path != "stock" else {}
     optimizer = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, **opt_kwargs)
     updater = SoftUpdate(loss, tau=tau)
     return Agent(name=name, algorithm=algorithm, policy=policy, greedy=greedy, loss_module=loss, optimizer=optimizer,
-                 target_updater=updater, action_spec=action_spec, egreedy=egreedy, foreach_target_update=lean,
-                 compile=compile, check_every=check_every, policy_delay=policy_delay, fused=fused and lean)
+                 target_updater=updater, action_spec=action_spec, egreedy=egreedy, update_path=update_path,
+                 compile=compile, check_every=check_every, policy_delay=policy_delay)

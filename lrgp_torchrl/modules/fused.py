@@ -33,6 +33,7 @@ an agent then runs the stock loss, saying so once in the log.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 import torch
@@ -43,6 +44,8 @@ from torch import nn
 from torchrl.modules import TanhNormal
 from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import DQNLoss, SACLoss
+
+_log = logging.getLogger(__name__)
 
 from .networks import GoalConditionedMLP
 
@@ -353,15 +356,59 @@ class FusedSAC:
         return (loss_actor, loss_qvalue, -log_prob.mean()), critic_grads, actor_grads
 
 
-def _maybe_compile(fn, compile: bool | dict):
+def compiler_available() -> str | None:
+    """The C++ compiler inductor would build CPU kernels with (``$CXX``, else the first of
+    ``g++``, ``c++``, ``clang++`` on the PATH), or None: where there is none, ``compile=None``
+    (auto) runs eagerly."""
+    import os
+    import shutil
+
+    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
+        if name and (path := shutil.which(name)):
+            return path
+    return None
+
+
+def resolve_compile(compile: bool | dict | None) -> bool | dict:
+    """``compile`` with None (auto) resolved: compile where a C++ compiler is present."""
+    if compile is None:
+        return compiler_available() is not None
+    return compile
+
+
+class _CompiledOrEager:
+    """``torch.compile(fn)``, falling back to ``fn`` itself for good, with one warning, if the
+    first call fails to build (no working compiler, an unsupported op): a run never dies of the
+    compiler. A failure of ``fn`` itself raises again from the eager call."""
+
+    def __init__(self, fn, **kwargs):
+        self.eager, self.compiled, self._checked = fn, torch.compile(fn, **kwargs), False
+
+    def __call__(self, *args, **kwargs):
+        if self._checked:
+            return self.compiled(*args, **kwargs)
+        try:
+            out = self.compiled(*args, **kwargs)
+        except Exception as err:  # noqa: BLE001  (inductor raises many kinds; the eager call re-raises real errors)
+            _log.warning("torch.compile failed (%s: %s); this update runs eagerly", type(err).__name__,
+                         str(err).splitlines()[0] if str(err) else "")
+            self.compiled = self.eager
+            out = self.eager(*args, **kwargs)
+        self._checked = True
+        return out
+
+
+def _maybe_compile(fn, compile: bool | dict | None):
     """``fn`` itself, or ``torch.compile(fn)`` (whole graph, static shapes: the replay batch size
-    is fixed) with ``compile``'s keyword arguments if it is a dict. Compiling the fused arithmetic
-    lets inductor fuse its elementwise ops (ReLU masks, the tanh and softplus terms) around the
-    matrix products (docs/speed.md has the measured gain)."""
+    is fixed) with ``compile``'s keyword arguments if it is a dict, falling back to ``fn`` if the
+    build fails (:class:`_CompiledOrEager`); None: compile where a C++ compiler is present.
+    Compiling the fused arithmetic lets inductor fuse its elementwise ops (ReLU masks, the tanh and
+    softplus terms) around the matrix products (docs/speed.md has the measured gain)."""
+    compile = resolve_compile(compile)
     if not compile:
         return fn
     kwargs = {"fullgraph": True, "dynamic": False, **(compile if isinstance(compile, dict) else {})}
-    return torch.compile(fn, **kwargs)
+    return _CompiledOrEager(fn, **kwargs)
 
 
 def unsupported_reason(loss) -> str | None:

@@ -31,8 +31,8 @@ def build_env(cfg, batch: int, seed: int):
 
 def _agent_kwargs(acfg, name: str, device) -> dict:
     kw = dict(name=name, gamma=float(acfg.gamma), tau=float(acfg.tau), hidden=tuple(int(h) for h in acfg.hidden),
-              lr=float(acfg.lr), device=device, compile=bool(acfg.compile),
-              fused=bool(acfg.fused), **dict(acfg.kwargs))
+              lr=float(acfg.lr), device=device, compile=None if acfg.compile is None else bool(acfg.compile),
+              update_path=str(acfg.update_path), **dict(acfg.kwargs))
     if acfg.algorithm == "sac":
         kw.update(alpha=float(acfg.alpha), fixed_alpha=bool(acfg.fixed_alpha))
     return kw
@@ -95,9 +95,10 @@ def build_visited_goals(cfg, env):
 
 
 def build_her(cfg, env, seed: int):
+    from ..config import uses_her
     from ..data.her import HindsightExperienceReplay
 
-    if not cfg.her.enabled:
+    if not uses_her(cfg.algorithm):
         return None
     g = torch.Generator(device=cfg.device)
     g.manual_seed(seed)
