@@ -116,9 +116,9 @@ def load_learner(run_dir, episodes: int | None = None, seed: int | None = None, 
     except Exception as err:  # a truncated or foreign file: say which
         raise EvaluationError(f"cannot load checkpoint {ckpt_path} (truncated, or not written by train.py?): "
                               f"{type(err).__name__}: {err}") from None
-    from lrgp_torchrl.utils import auto_threads
+    from lrgp_torchrl.utils import set_torch_threads
 
-    torch.set_num_threads(int(cfg.threads) or auto_threads())
+    set_torch_threads(cfg.threads)
     torch.manual_seed(int(seed))
     learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, int(cfg.seed))
     try:

@@ -37,10 +37,9 @@ def main(cfg: DictConfig) -> float:
         print(f"error: {err}", file=sys.stderr)
         _discard_unused_run_dir(hc.runtime.output_dir)
         raise SystemExit(2)
-    if int(cfg.threads) == 0:
-        from lrgp_torchrl.utils import auto_threads
+    from lrgp_torchrl.utils import set_torch_threads
 
-        cfg.threads = auto_threads(_jobs_side_by_side(hc))
+    cfg.threads = set_torch_threads(cfg.threads, _jobs_side_by_side(hc))
     from lrgp_torchrl.training.loop import train
 
     try:

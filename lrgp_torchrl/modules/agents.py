@@ -50,7 +50,7 @@ from ..choices import AGENT_ALGORITHMS as ALGORITHMS
 from ..choices import CONTINUOUS_ACTION_AGENTS as CONTINUOUS_ALGORITHMS
 from ..choices import DISCRETE_ACTION_AGENTS as DISCRETE_ALGORITHMS
 from ..choices import UPDATE_PATHS
-from .fused import _CompiledOrEager, fused_update, resolve_compile, unsupported_reason
+from .fused import _CompiledOrEager, fused_update_or_reason, resolve_compile
 from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
 
 __all__ = ["Agent", "make_agent", "ALGORITHMS", "DISCRETE_ALGORITHMS", "CONTINUOUS_ALGORITHMS"]
@@ -259,9 +259,9 @@ _logged_fallbacks: set = set()
 def _fused_or_none(loss, compile, name: str):
     """The fused update of ``loss``, or None (the stock loss) where it does not apply, logged
     once per reason and process."""
-    reason = unsupported_reason(loss)
-    if reason is None:
-        return fused_update(loss, compile=compile)
+    reason = fused_update_or_reason(loss, compile=compile)
+    if not isinstance(reason, str):
+        return reason  # the fused update itself
     if reason not in _logged_fallbacks:
         _logged_fallbacks.add(reason)
         # TD3 and DDPG have no fused update by design (not a fallback): debug level; a DQN/SAC setting

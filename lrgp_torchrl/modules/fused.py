@@ -460,7 +460,16 @@ def unsupported_reason(loss) -> str | None:
     return None
 
 
-def fused_update(loss, compile: bool | dict = False) -> FusedDDQN | FusedSAC:
+def fused_update_or_reason(loss, compile: bool | dict | None = False) -> FusedDDQN | FusedSAC | str:
+    """The fused update of ``loss``, or the reason it has none (:func:`unsupported_reason`),
+    checking once."""
+    reason = unsupported_reason(loss)
+    if reason is not None:
+        return reason
+    return FusedDDQN(loss, compile) if isinstance(loss, DQNLoss) else FusedSAC(loss, compile)
+
+
+def fused_update(loss, compile: bool | dict | None = False) -> FusedDDQN | FusedSAC:
     """The fused update for a stock loss module :func:`make_agent` builds (see
     :func:`unsupported_reason` for what is covered). ``compile``: ``torch.compile`` its arithmetic
     (a dict: keyword arguments of ``torch.compile``).
@@ -468,7 +477,7 @@ def fused_update(loss, compile: bool | dict = False) -> FusedDDQN | FusedSAC:
     Raises:
         ValueError: naming the setting it does not handle (it would compute a wrong update).
     """
-    reason = unsupported_reason(loss)
-    if reason is not None:
-        raise ValueError(f"fused_update does not handle {reason}; use the stock loss module (fused=False)")
-    return FusedDDQN(loss, compile) if isinstance(loss, DQNLoss) else FusedSAC(loss, compile)
+    out = fused_update_or_reason(loss, compile)
+    if isinstance(out, str):
+        raise ValueError(f"fused_update does not handle {out}; use the stock loss module (update_path='lean')")
+    return out

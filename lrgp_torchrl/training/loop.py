@@ -14,7 +14,7 @@ from ..collectors import HierarchicalCollector
 from .checkpoint import latest_checkpoint, load_checkpoint, rng_state, save_atomic, set_rng_state
 from .learners import FlatLearner, LRGPLearner, evaluate_flat  # noqa: F401  (evaluate_flat: re-exported)
 from .metrics import EVAL_COLUMNS, episode_metrics, success_auc
-from ..utils.machine import auto_threads, describe_machine
+from ..utils.machine import describe_machine, set_torch_threads
 from ..utils.timing import PhaseTimer
 from .progress import Progress
 from .run_files import EvalCSV, make_logger, write_summary
@@ -32,9 +32,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     each phase: collect (with the collector's own phases), updates, evaluation."""
     run_dir = Path(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    if int(cfg.threads) == 0:  # auto (train.py resolves it knowing the launcher's parallel jobs)
-        cfg.threads = auto_threads()
-    torch.set_num_threads(int(cfg.threads))
+    # 0: auto (train.py resolves it first, knowing the launcher's parallel jobs)
+    cfg.threads = set_torch_threads(cfg.threads)
     ckpt = load_checkpoint(latest_checkpoint(run_dir)) if cfg.resume else None
     seed = int(cfg.seed)
     torch.manual_seed(seed)

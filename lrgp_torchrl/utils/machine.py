@@ -8,7 +8,7 @@ import platform
 
 import torch
 
-__all__ = ["cpu_model", "describe_machine", "usable_cores", "auto_threads"]
+__all__ = ["cpu_model", "describe_machine", "usable_cores", "auto_threads", "set_torch_threads"]
 
 
 def cpu_model() -> str:
@@ -44,3 +44,11 @@ def auto_threads(jobs_side_by_side: int = 1) -> int:
     """Torch intra-op threads for one run (``threads=0``): its share of the usable cores when
     ``jobs_side_by_side`` runs share them (a joblib sweep), at least one."""
     return max(1, usable_cores() // max(1, int(jobs_side_by_side)))
+
+
+def set_torch_threads(requested: int, jobs_side_by_side: int = 1) -> int:
+    """Set torch's intra-op threads to ``requested``, or with 0 (the ``threads`` config's auto) to
+    :func:`auto_threads`; returns the number set. The one place ``threads=0`` is resolved."""
+    n = int(requested) or auto_threads(jobs_side_by_side)
+    torch.set_num_threads(n)
+    return n
