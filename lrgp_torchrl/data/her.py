@@ -429,6 +429,14 @@ class HERTransform(WriteSideTransform):
         self.her = HindsightExperienceReplay(goal_achieved, batch_size, max_episode_steps, strategy=strategy,
                                              n_relabel=n_relabel, generator=generator, device=device)
 
+    @classmethod
+    def wrapping(cls, her: HindsightExperienceReplay) -> "HERTransform":
+        """The transform of an existing :class:`HindsightExperienceReplay` (shared, not copied)."""
+        out = cls.__new__(cls)
+        WriteSideTransform.__init__(out)
+        out.her = her
+        return out
+
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self.her.add(tensordict)
 

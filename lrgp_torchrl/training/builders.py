@@ -59,11 +59,12 @@ def build_high_agent(cfg, env):
                            **_agent_kwargs(cfg.agent.high, "high", cfg.device))
 
 
-def build_buffer(acfg, device) -> ReplayBuffer:
+def build_buffer(acfg, device, transform=None) -> ReplayBuffer:
     """A uniform replay buffer of ``acfg.buffer_size`` transitions (TorchRL's
-    LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking)."""
+    LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking), with an optional
+    write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`)."""
     return ReplayBuffer(storage=LazyTensorStorage(int(acfg.buffer_size), device=device),
-                        sampler=RandomSampler(), batch_size=int(acfg.batch_size))
+                        sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform)
 
 
 def build_schedule(cfg) -> EpsilonSchedule:

@@ -11,6 +11,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
+from ..data.her import HERTransform
 from . import builders
 from .checkpoint import buffer_state_dict, load_buffer_state_dict
 
@@ -161,8 +162,11 @@ class FlatLearner(_Learner):
         self.env = builders.build_env(cfg, cfg.train.num_envs, seed)
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
-        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
         self.her = builders.build_her(cfg, self.env, seed + 1)
+        # with HER, the buffer relabels what it is given (write-side HERTransform: the steps of
+        # unfinished episodes wait in it, the finished ones are written with their relabelled copies)
+        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device,
+                                                transform=None if self.her is None else HERTransform.wrapping(self.her))
         B = self.env.batch_size[0]
         # the policy is a plain goal-conditioned actor: it needs no env transform (InitTracker, ...)
         self.collector = Collector(self.env, _ExplorationPolicy(self.low), frames_per_batch=B, total_frames=-1,
@@ -173,13 +177,11 @@ class FlatLearner(_Learner):
     def episodes(self):
         """Yield the number of training episodes that ended, after writing the collected steps."""
         for batch in self.collector:
-            batch = batch.reshape(-1) if self.her is None else batch
             self._env_steps += batch.numel()
             ended = int(batch["next", "done"].sum())
-            data = self.her.add(batch) if self.her is not None else batch.exclude("collector")
-            if data.batch_size[0]:
-                self.low_buffer.extend(data.exclude("collector", "relabelled") if "collector" in data.keys()
-                                       else data)
+            # [B, T] steps with HER (it needs each env's episodes), else flat [B * T] transitions
+            self.low_buffer.extend(batch.exclude("collector") if self.her is not None
+                                   else batch.reshape(-1).exclude("collector"))
             if ended:
                 yield TensorDict(success=batch["next", "terminated"].reshape(-1)[batch["next", "done"].reshape(-1)],
                                  batch_size=[ended])
