@@ -447,6 +447,41 @@ def test_a_run_that_reaches_its_subgoal_is_never_stuck():
     assert not stats["stuck"].any()
 
 
+def test_on_a_continuous_state_space_only_an_exact_return_is_stuck():
+    """A test-time run that ends within tolerance of its start but not in its exact start state
+    has moved the state (a deterministic policy would not repeat it): the episode goes on; one that
+    returns to the exact start state (zero torque, upright at rest: sin(0) = 0) fails it as stuck."""
+    import math
+
+    class Torque:
+        def __init__(self, u):
+            self.u = u
+
+        def act(self, td, explore=True):
+            td["action"] = torch.full((td.shape[0], 1), self.u)
+            return td
+
+    bottom = torch.tensor([[math.pi - 1e-3, 0.0]])  # the episode goal here: far from the start
+    for u, expect_stuck in ((0.0, True), (0.05, False)):
+        env = make_env("pendulum", batch_size=(1,), seed=0, start_noise=0.0)
+        c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Torque(u), ConstReach(True), None,
+                                  low_horizon=3, high_horizon=15, train=False, reset_finished=False, seed=0)
+        c._init_state()
+        env._goal = bottom.clone()  # the episode goal (the env's own is the top, where it starts here)
+        td = env.set_state(0.0, 0.0)
+        c._td = TensorDict(observation=td["observation"], achieved_goal=td["achieved_goal"],
+                           desired_goal=bottom.clone(), batch_size=[1])
+        c._start_episodes(torch.ones(1, dtype=torch.bool))
+        out = [c._tick() for _ in range(3)]
+        assert out[:2] == [None, None] and c.state.runs.item() == 1  # one run of Hl = 3 actions ended
+        # torque 0.05 for 3 steps moves the angle by ~1e-4 rad, far less than the tolerance
+        assert env.goal_achieved(c.state.run_ag[:, 0], c.state.run_ag[:, 3]).item()
+        if expect_stuck:
+            assert out[2] is not None and out[2]["stuck"].tolist() == [True]
+        else:
+            assert out[2] is None and c.state.alive.item(), "a run that moved the state must not end the episode"
+
+
 def test_reachability_negatives_come_only_from_runs_that_used_their_horizon():
     """Section 4.3.3: a learned classifier's negative is a run of Hl steps that missed its goal,
     not a run the env's time limit cut short."""

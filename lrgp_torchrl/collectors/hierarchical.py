@@ -183,6 +183,9 @@ class HierarchicalCollector(BaseCollector):
                                     else lambda td: env.step(td).get("next"))
         # reachability keys: the full state for discrete spaces, sgm(s) for continuous ones (eq. A.1)
         self._reach_key = "observation" if env.state_space.discrete else "achieved_goal"
+        # evaluation's "stuck" rule: a run that did not leave its goal cell (discrete state spaces),
+        # else one that returned to its exact start state (see _advance_runs)
+        self._stuck_in_cell = bool(env.state_space.discrete)
         # Reachability.learns_from_negatives (lrgp_torchrl.data.reachability); minimal stand-ins may omit it
         self._uses_negatives = bool(getattr(reachability, "learns_from_negatives", False))
         self.episodes = 0
@@ -356,9 +359,18 @@ class HierarchicalCollector(BaseCollector):
                 self._learn_reachability(run_end, run_end & ~step.reached & limit, step.top)
         self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
         if not self.train:
-            # with tolerances (continuous goals) the end state can be within tolerance of both
-            # the start and the subgoal: a run that reached its subgoal is never "stuck"
-            stuck = run_end & ~moved & ~step.reached
+            # a deterministic policy in a deterministic env repeats a run that ends where it
+            # started, so the episode fails (the author's rule). On a discrete state space that
+            # is a run that did not leave its cell; on a continuous one only an exact return to the
+            # start state (a run that ends within tolerance of its start has still moved the state:
+            # on PointMaze the tolerance rule ended 92% of test episodes, docs/results.md). With
+            # tolerances the end state can also be within tolerance of both the start and the
+            # subgoal: a run that reached its subgoal is never "stuck"
+            if self._stuck_in_cell:
+                returned = ~moved
+            else:
+                returned = (s.run_obs[:, 0] == next_obs).all(-1)
+            stuck = run_end & returned & ~step.reached
         return stuck
 
     def _low_transition(self, step: _Step, env_truncated: torch.Tensor) -> TensorDictBase:
