@@ -28,6 +28,7 @@ jobs() {
   echo "pendulum_lrgp_s0 env=pendulum env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_lrgp_runpairs_s0 env=pendulum env.one_run_pairs=true env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_lrgp_direct_s1 env=pendulum train.episodes=416 eval.every=32 seed=1"
+  echo "pendulum_lrgp_direct_s2 env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
@@ -36,7 +37,7 @@ jobs() {
   # different numbers; `git checkout d357e79` reproduces them.
   for s in 0 1 2; do
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
-    echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.fused=false agent.high.fused=false"
+    echo "lrgp_fourrooms_stock_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s agent.low.update_path=lean agent.high.update_path=lean"
     echo "lrgp_fourrooms_her4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4"
     echo "lrgp_fourrooms_her4_authorhigh_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.one_run_pairs=false lrgp.penalty=-15"
     echo "lrgp_fourrooms_her4_retry_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s her.n_relabel=4 lrgp.test_retry=penalised"
@@ -63,8 +64,8 @@ jobs() {
     echo "ddqnher_empty_s$s algo=ddqn_her env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
   done
   # one-seed FourRooms ablations (made with the stock losses, before the fused updates existed)
-  echo "ablation_fourrooms_authorhigh env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.fused=false agent.high.fused=false lrgp.one_run_pairs=false lrgp.penalty=-15"
-  echo "ablation_fourrooms_lowwide env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.fused=false agent.high.fused=false agent.low.hidden=[256,256]"
+  echo "ablation_fourrooms_authorhigh env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.update_path=lean agent.high.update_path=lean lrgp.one_run_pairs=false lrgp.penalty=-15"
+  echo "ablation_fourrooms_lowwide env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=0 agent.low.update_path=lean agent.high.update_path=lean agent.low.hidden=[256,256]"
   # flat baselines on FourRooms (thesis Figure 5.10), same budget as the LRGP runs above
   for s in 0 1 2; do
     echo "ddqn_fourrooms_s$s algo=ddqn env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
@@ -90,6 +91,8 @@ jobs() {
   echo "pointmaze_lrgp_auto_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
   echo "pointmaze_lrgp_auto_hl50_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
   echo "pointmaze_lrgp_auto_hl50_mlp_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.reachability=mlp train.episodes=3000 train.num_envs=16 seed=0"
+  # ... and with the Pendulum's learning settings (2026-12-17; made with the tolerance "stuck" rule, since changed)
+  echo "pointmaze_lrgp_pendsettings_s0 env=pointmaze env.gamma=0.98 env.sac_fixed_alpha=false env.low_updates_per_episode=150 env.high_updates_per_episode=30 env.one_run_pairs=false env.test_retry=direct train.episodes=320 eval.every=32 seed=0"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
   # estimation (Figure 5.5), Hl = 8 against 4 (Figure 5.8), FourRooms without the visited-goal
@@ -126,3 +129,11 @@ run_one() {
 }
 export -f run_one; export OUT
 jobs | { if [ -n "${ONLY:-}" ]; then grep -E -- "^[^ ]*(${ONLY})" || true; else cat; fi; } | xargs -r -P "${JOBS:-2}" -L 1 bash -c 'run_one "$@"' _
+# then the LRGP Pendulum runs of seeds 0 and 1 resumed from episode 416 to 512, evaluated with
+# test_retry=direct from there on (docs/results.md, "Three seeds to 512 episodes")
+for name in pendulum_lrgp_s0 pendulum_lrgp_direct_s1; do
+  if [ -f "$OUT/$name/summary.json" ] && ! grep -q '"episodes": 512' "$OUT/$name/summary.json"; then
+    python train.py resume="$OUT/$name" train.episodes=512 lrgp.test_retry=direct threads=1 train.progress=lines \
+      > "$OUT/$name.resume.log" 2>&1 && echo "resumed $name" || echo "FAILED resume of $name (see $OUT/$name.resume.log)"
+  fi
+done

@@ -1,7 +1,7 @@
 algorithm: lrgp
 seed: 1
 device: cpu
-resume: null
+resume: /tmp/runs/pendulum_lrgp_s1_512
 threads: 1
 env:
   name: pendulum
@@ -36,7 +36,7 @@ agent:
     batch_size: 256
     updates_per_episode: ${env.high_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
   low:
     algorithm: sac
@@ -54,7 +54,7 @@ agent:
     batch_size: 256
     updates_per_episode: ${env.low_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
 lrgp:
   low_horizon: ${env.low_horizon}
@@ -67,10 +67,9 @@ lrgp:
   visited_goals: ${env.visited_goals}
   penalty: null
   reachability_updates: 5
-  test_retry: ${env.test_retry}
+  test_retry: direct
   retry_noise: uniform
 her:
-  enabled: true
   strategy: future
   n_relabel: 1
 exploration:
@@ -84,12 +83,12 @@ exploration:
   - - 2000
     - 0.1
 train:
-  episodes: 416
+  episodes: 512
   num_envs: 16
   checkpoint_every: 1000
   checkpoint_minutes: 2.0
   progress: lines
-  log_every: 50
+  log_every: 32
   stop_at_success: null
 eval:
   every: 32

@@ -1,7 +1,7 @@
 algorithm: lrgp
 seed: 0
 device: cpu
-resume: /tmp/runs/R2_noorp
+resume: /tmp/runs/pendulum_lrgp_s0_512
 threads: 1
 env:
   name: pendulum
@@ -17,6 +17,8 @@ env:
   low_updates_per_episode: 5
   high_updates_per_episode: 5
   sac_fixed_alpha: true
+  one_run_pairs: true
+  test_retry: not_allowed
 agent:
   high:
     algorithm: sac
@@ -34,7 +36,7 @@ agent:
     batch_size: 256
     updates_per_episode: 20
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
   low:
     algorithm: sac
@@ -52,7 +54,7 @@ agent:
     batch_size: 256
     updates_per_episode: 100
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
 lrgp:
   low_horizon: ${env.low_horizon}
@@ -65,10 +67,9 @@ lrgp:
   visited_goals: ${env.visited_goals}
   penalty: null
   reachability_updates: 5
-  test_retry: not_allowed
+  test_retry: direct
   retry_noise: uniform
 her:
-  enabled: true
   strategy: future
   n_relabel: 1
 exploration:
@@ -82,12 +83,12 @@ exploration:
   - - 2000
     - 0.1
 train:
-  episodes: 416
+  episodes: 512
   num_envs: 16
   checkpoint_every: 32
   checkpoint_minutes: 2.0
   progress: lines
-  log_every: 50
+  log_every: 32
   stop_at_success: null
 eval:
   every: 32
