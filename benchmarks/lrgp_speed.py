@@ -35,7 +35,9 @@ PHASES = ("collect", "her", "expansion", "reachability", "updates", "evaluation"
 
 
 def run(algo: str, env: str, B: int, episodes: int, extra: list[str]) -> dict:
+    # eager unless extra says otherwise (agent.*.compile=true): the rows of docs/speed.md are eager
     overrides = [f"algo={algo}", f"env={env}", f"train.num_envs={B}", f"train.episodes={episodes}",
+                 "agent.low.compile=false", "agent.high.compile=false",
                  "eval.every=50", "eval.episodes=50", "logger=none", "train.progress=none",
                  "train.checkpoint_every=0", *extra]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):

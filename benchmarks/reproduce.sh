@@ -124,7 +124,8 @@ jobs() {
 run_one() {
   name=$1; shift
   [ -f "$OUT/$name/summary.json" ] && { echo "skip $name (done)"; return 0; }
-  python train.py "$@" threads=1 logger=none train.progress=lines train.log_every=500 hydra.run.dir="$OUT/$name" \
+  # eager updates, as every run here was made (agent.*.compile defaults to auto since 2026-12-17)
+  python train.py agent.low.compile=false agent.high.compile=false "$@" threads=1 logger=none train.progress=lines train.log_every=500 hydra.run.dir="$OUT/$name" \
     > "$OUT/$name.log" 2>&1 && echo "done $name" || echo "FAILED $name (see $OUT/$name.log)"
 }
 export -f run_one; export OUT

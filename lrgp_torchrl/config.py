@@ -84,10 +84,10 @@ class AgentConfig:
     #: network updates per training episode
     updates_per_episode: int = 5
     #: torch.compile the update: the fused arithmetic (below) if it applies, else the stock loss.
-    #: null: wherever a C++ compiler is present (a failed build falls back to eager, with a
-    #: warning). The first run on a machine builds for 7-20 s per agent on 2 CPU cores (cached on
-    #: disk after); SAC updates about a fifth cheaper (docs/speed.md)
-    compile: Optional[bool] = False
+    #: null (default): wherever a C++ compiler is present (a failed build falls back to eager, with a
+    #: warning); false: eager. The first run on a machine builds the kernels (inductor caches them on
+    #: disk for later runs); build times and gains: docs/speed.md, "Side by side with the author's code"
+    compile: Optional[bool] = None
     #: how updates are computed: "fused" (DDQN / SAC arithmetic of lrgp_torchrl/modules/fused.py,
     #: the same losses as the stock TorchRL modules in fewer ops; other algorithms run "lean"),
     #: "lean" (the stock loss with the fused AdamW and one foreach soft update) or "stock"

@@ -20,7 +20,7 @@ def run(tmp_path, overrides):
 
 
 # one episode at a time and one torch thread: the settings these thresholds were measured with
-SMALL = ["train.num_envs=1", "threads=1", "env.size=5", "eval.every=0", "eval.episodes=50", "logger=none", "train.progress=none",
+SMALL = ["train.num_envs=1", "threads=1", "agent.low.compile=false", "agent.high.compile=false", "env.size=5", "eval.every=0", "eval.episodes=50", "logger=none", "train.progress=none",
          "agent.low.buffer_size=20000", "agent.high.buffer_size=50000"]
 
 

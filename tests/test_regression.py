@@ -21,7 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "tests" / "data" / "regression"
 SMALL = ["agent.high.buffer_size=2000", "agent.low.buffer_size=2000", "agent.high.batch_size=32",
          "agent.low.batch_size=32", "agent.high.hidden=[32,32]", "agent.low.hidden=[32,32]", "logger=none",
-         "train.progress=none", "threads=1", "seed=0", "eval.every=50", "eval.episodes=10"]
+         "train.progress=none", "threads=1", "seed=0", "eval.every=50", "eval.episodes=10",
+         "agent.low.compile=false", "agent.high.compile=false"]
 #: name -> overrides (the defaults of 00f6de8 spelled out: one env at a time for LRGP, one thread)
 RUNS = {
     "lrgp_empty5": ["env.size=5", "train.episodes=100", "train.num_envs=1", *SMALL],

@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["train.num_envs=1", "threads=1", "env.size=5", "train.episodes=20", "eval.every=10", "eval.episodes=5", "logger=none", "train.progress=none"]
+TINY = ["train.num_envs=1", "threads=1", "agent.low.compile=false", "agent.high.compile=false", "env.size=5", "train.episodes=20", "eval.every=10", "eval.episodes=5", "logger=none", "train.progress=none"]
 LRGP_METRICS = {"success_rate", "subgoals_mean", "subgoals_success_mean", "steps_success_mean",
                 "max_proposals_rate", "low_success_rate"}
 FLAT_METRICS = {"success_rate", "steps_success_mean"}

@@ -43,8 +43,9 @@ PENDULUM = ["env=pendulum", "env.max_steps=50"]
 
 
 #: put first on every command line here (later overrides win): one env at a time, so that evaluations
-#: fall on exact episode counts, and one torch thread (tests run side by side on 2 cores)
-BASE = ["train.num_envs=1", "threads=1"]
+#: fall on exact episode counts, one torch thread (tests run side by side on 2 cores) and eager
+#: updates (a compile costs seconds per process; tests/test_fused.py tests the compiled updates)
+BASE = ["train.num_envs=1", "threads=1", "agent.low.compile=false", "agent.high.compile=false"]
 
 
 def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> subprocess.CompletedProcess:

@@ -173,8 +173,7 @@ def batched_high_level_transitions(
     # the rows of the table for L endpoints with j <= m are, in the same order, the table for m + 1
     # endpoints (restricting a stable sort keeps it sorted), so any table of at least the batch's
     # longest episode gives the same rows: not all C(L, 3) of the longest possible one (on FourRooms
-    # 15x15, L = 121: 0.29 M rows; two episodes of 5 and 9 runs took 1.37 ms with it, 0.09 ms with
-    # the 16-endpoint one). Sizes are rounded up to a power of two, so that about log2(L) + 1
+    # 15x15, L = 121: 0.29 M rows; docs/speed.md has the time saved). Sizes are rounded up to a power of two, so that about log2(L) + 1
     # tables are cached (one per size would be C(L + 1, 4) rows, 0.2 GB for L = 121)
     longest = int(n_runs.max()) if n_episodes else 0
     table = _index_table(min(n_endpoints, 1 << longest.bit_length()), one_run_pairs, obs.device)  # [T, 3]

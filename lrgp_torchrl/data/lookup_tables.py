@@ -81,12 +81,8 @@ class CellTable:
     Back-ends: ``"dense"``, a bool table over all keys (one byte per key; Simple MiniGrid 15x15
     reachability has 225*4*225 = 202,500 keys); ``"sorted"``, a sorted tensor of the stored keys
     looked up with :func:`torch.searchsorted` and grown by merging (no Python loop per entry);
-    ``"auto"``: dense up to :data:`DENSE_MAX_KEYS` keys.
-
-    Measured here (shared 2-core CPU, ``torch.set_num_threads(1)``), 64 look-ups against 1e5
-    stored keys: 15-40 us with either back-end; adding 256 keys: dense 0.05-0.15 ms, sorted
-    0.6-1 ms. Through :class:`TabularReachability` (key computation and checks included), 64
-    queries against 1e5 Simple MiniGrid 15x15 pairs: about 0.1 ms.
+    ``"auto"``: dense up to :data:`DENSE_MAX_KEYS` keys. Their speed: docs/speed.md, "Look-up
+    tables".
     """
 
     def __init__(self, n_keys: int, capacity: int | None = None, backend: str = "auto", device="cpu"):
@@ -212,12 +208,8 @@ class ToleranceTable:
     one cell are within tolerance of each other up to rounding); the rest check up to 16 points
     per neighbouring cell, then, if still unmatched, the remainder. Evicted points leave stale
     index entries that point at their slot's new (stored) point, so look-ups stay exact; the
-    index is re-sorted once they make up a quarter of it.
-
-    Measured here (shared 2-core CPU, ``torch.set_num_threads(1)``), 64 queries against 1e5
-    stored 4-D (state, goal) pendulum pairs (tolerances 0.15 rad and 1 rad/s, points clustered
-    along trajectories): 0.3 ms for queries near stored pairs, 0.7-1.7 ms for unrelated or
-    uniform queries (a brute force takes 300 ms); adding 256 points to a full table: 0.8 ms.
+    index is re-sorted once they make up a quarter of it. Its speed: docs/speed.md, "Look-up
+    tables".
     """
 
     def __init__(self, space: Space, capacity: int | None = None, device="cpu", max_grid_dims: int = 4):

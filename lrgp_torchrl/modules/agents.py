@@ -22,9 +22,8 @@ stock policy modules). ``update_path="lean"`` runs the stock loss modules and po
 check of the loss reads the value back on the host every ``check_every`` updates only (every
 update on CPU, where a read costs nothing) and still names the update that failed.
 ``compile=True`` hands the fused arithmetic to ``torch.compile`` (inductor fuses its elementwise
-ops around the matrix products; opt-in: with an empty inductor cache, once per machine, the first
-update builds for 7-20 s on 2 CPU cores, later runs load the kernels in a few seconds; SAC's
-update is then about a fifth cheaper: docs/speed.md); with ``update_path="lean"`` it compiles the stock
+ops around the matrix products; the first update of a machine builds the kernels, later runs load
+them from inductor's cache; build times and gains: docs/speed.md, "Compiled fused updates"); with ``update_path="lean"`` it compiles the stock
 loss forward and backward instead (slower than the fused arithmetic for SAC on this project's CPU).
 ``benchmarks/update_speed.py`` measures each setting (numbers in ``docs/speed.md``). Compiled fused
 agents of the same network shapes share one graph (the parameters are its inputs); compiled stock
@@ -326,9 +325,8 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         compile: ``torch.compile`` the update: the fused arithmetic if it applies, else
             the stock loss forward and backward (a dict: keyword arguments of ``torch.compile``,
             e.g. ``{"options": {"cpp.simdlen": 1}}``); None: where a C++ compiler is present. A
-            build that fails falls back to the eager update with one warning. Compiling takes
-            7-30 s on 2 CPU cores with an empty inductor cache; see ``benchmarks/update_speed.py``
-            for when it pays.
+            build that fails falls back to the eager update with one warning. Build times and
+            when it pays: docs/speed.md and ``benchmarks/update_speed.py``.
         update_path: how updates are computed (``lrgp_torchrl.choices.UPDATE_PATHS``): ``"fused"``
             (DDQN and SAC updates and actions through :mod:`lrgp_torchrl.modules.fused`, with the
             fused AdamW kernel and one foreach soft update; other algorithms, and DDQN/SAC
@@ -354,8 +352,8 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
     g_spec = _leaf(goal_spec, "desired_goal", "goal_spec")
     action_spec = _leaf(action_spec, "action", "action_spec")
     _check_action_space(algorithm, action_spec)
-    ob = _vector_bounds(obs_spec, "observation_spec")
-    gb = _vector_bounds(g_spec, "goal_spec")
+    obs_bounds = _vector_bounds(obs_spec, "observation_spec")
+    goal_bounds = _vector_bounds(g_spec, "goal_spec")
     if not 0.0 <= tau <= 1.0:
         raise ValueError(f"tau must lie in [0, 1], got {tau}")
     if not 0.0 <= gamma <= 1.0:
@@ -371,7 +369,7 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
     if algorithm == "ddqn":
         epsilon = float(algo_kwargs.pop("epsilon", 0.65))
         n = action_spec.space.n
-        greedy = QValueActor(GoalConditionedMLP(ob, gb, n, hidden=hidden), in_keys=OBS_KEYS, spec=action_spec)
+        greedy = QValueActor(GoalConditionedMLP(obs_bounds, goal_bounds, n, hidden=hidden), in_keys=OBS_KEYS, spec=action_spec)
         egreedy = EGreedyModule(action_spec, eps_init=epsilon, eps_end=epsilon)
         policy = TensorDictSequential(greedy, egreedy)
         loss = DQNLoss(greedy, loss_function=loss_function, delay_value=True, double_dqn=True)
@@ -381,14 +379,14 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         adim = low.numel()
         half = (high - low) / 2
         if algorithm == "sac":
-            net = GoalConditionedMLP(ob, gb, 2 * adim, hidden=hidden, head=NormalParamExtractor())
+            net = GoalConditionedMLP(obs_bounds, goal_bounds, 2 * adim, hidden=hidden, head=NormalParamExtractor())
             actor = ProbabilisticActor(
                 TensorDictModule(net, in_keys=OBS_KEYS, out_keys=["loc", "scale"]),
                 in_keys=["loc", "scale"], out_keys=["action"], spec=action_spec, distribution_class=TanhNormal,
                 distribution_kwargs={"low": low.to(device), "high": high.to(device)},
                 default_interaction_type=ExplorationType.RANDOM,
             )
-            qnet = ValueOperator(GoalConditionedMLP(ob, gb, 1, action_bounds=ab, hidden=hidden),
+            qnet = ValueOperator(GoalConditionedMLP(obs_bounds, goal_bounds, 1, action_bounds=ab, hidden=hidden),
                                  in_keys=OBS_KEYS + ["action"])
             loss = SACLoss(actor, qnet, num_qvalue_nets=2, loss_function=loss_function, alpha_init=alpha,
                            fixed_alpha=fixed_alpha, action_spec=action_spec,
@@ -400,12 +398,12 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
             sigma = float(algo_kwargs.pop("exploration_noise", 0.1))
             if sigma < 0:
                 raise ValueError(f"exploration_noise must be >= 0, got {sigma}")
-            actor = Actor(GoalConditionedMLP(ob, gb, adim, hidden=hidden, head=ScaledTanh(low, high)),
+            actor = Actor(GoalConditionedMLP(obs_bounds, goal_bounds, adim, hidden=hidden, head=ScaledTanh(low, high)),
                           in_keys=OBS_KEYS, spec=action_spec)
             noise = AdditiveGaussianModule(action_spec, sigma_init=sigma, sigma_end=sigma, std=half.tolist(),
                                            device=device)
             greedy, policy = actor, TensorDictSequential(actor, noise)
-            qnet = ValueOperator(GoalConditionedMLP(ob, gb, 1, action_bounds=ab, hidden=hidden),
+            qnet = ValueOperator(GoalConditionedMLP(obs_bounds, goal_bounds, 1, action_bounds=ab, hidden=hidden),
                                  in_keys=OBS_KEYS + ["action"])
             if algorithm == "td3":
                 policy_noise = float(algo_kwargs.pop("policy_noise", 0.2))

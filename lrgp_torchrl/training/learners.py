@@ -53,7 +53,7 @@ class LRGPLearner(_Learner):
 
     def __init__(self, cfg, seed: int):
         super().__init__(cfg)
-        lc = cfg.lrgp
+        lrgp = cfg.lrgp
         self.env = builders.build_env(cfg, cfg.train.num_envs, seed)
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
@@ -63,15 +63,15 @@ class LRGPLearner(_Learner):
         self.reachability = builders.build_reachability(cfg, self.env)
         self.visited = builders.build_visited_goals(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
-        common = dict(low_horizon=lc.low_horizon, high_horizon=lc.high_horizon, run_limit=lc.run_limit,
-                      estimator=lc.estimator, one_run_pairs=lc.one_run_pairs, penalty=lc.penalty)
+        common = dict(low_horizon=lrgp.low_horizon, high_horizon=lrgp.high_horizon, run_limit=lrgp.run_limit,
+                      estimator=lrgp.estimator, one_run_pairs=lrgp.one_run_pairs, penalty=lrgp.penalty)
         self.collector = HierarchicalCollector(
             self.env, self.proposer, self.low, self.reachability, self.visited, train=True,
             low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
         self.eval_collector = HierarchicalCollector(
             self.eval_env, self.proposer, self.low, self.reachability, self.visited, train=False,
-            reset_finished=False, seed=seed + 3, test_retry=lc.test_retry,
-            retry_noise=lc.retry_noise, **common)
+            reset_finished=False, seed=seed + 3, test_retry=lrgp.test_retry,
+            retry_noise=lrgp.retry_noise, **common)
 
     def set_episode(self, episode: int):
         """The epsilon of Figure A.1 for this episode: the low agent's exploration, a DDQN high
