@@ -221,6 +221,33 @@ def test_evaluation_mode_writes_nothing_and_fails_stuck_runs():
     assert len(c.low_buffer) == 0 and len(c.high_buffer) == 0 and reach.added == 0
 
 
+def test_a_run_that_does_not_leave_its_cell_is_not_an_endpoint():
+    """Runs that only turn end on the run limit without moving the agent's cell: they count as
+    runs, but not as run endpoints for the high-level expansion (unlike the author's code, which
+    keeps any change of the full state); a run that moves is one."""
+    env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=4)
+
+    class Scripted:
+        """Left, right (a run that turns in place), then forward, forward (a run that moves)."""
+
+        def __init__(self):
+            self.actions = iter([0, 1, 2, 2])
+
+        def act(self, td, explore=True):
+            td["action"] = torch.full((td.shape[0],), next(self.actions), dtype=torch.long)
+            return td
+
+    c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Scripted(), ConstReach(True), None,
+                              low_horizon=2, high_horizon=3, train=True, low_buffer=rb(), high_buffer=rb(), seed=0)
+    c._init_state()
+    _place(c, env, [0, 0, 0], [4, 4])  # facing +x, the goal in the far corner
+    c._tick(), c._tick()
+    assert c.state.runs.item() == 1 and c.state.n_endpoints.item() == 0  # turned in place: no endpoint
+    c._tick(), c._tick()
+    assert c.state.runs.item() == 2 and c.state.n_endpoints.item() == 1
+    assert c.state.end_ag[0, 1].tolist() == [2.0, 0.0] == c._td["achieved_goal"][0].tolist()
+
+
 def test_collector_rejects_bad_arguments():
     env = make_env("minigrid_empty", size=5)
     with pytest.raises(ValueError, match="batch_size"):
