@@ -262,3 +262,13 @@ def test_a_failed_compile_falls_back_to_the_eager_update(monkeypatch, caplog, fu
     for (k, a), (_, b) in zip(agents[0].state_dict().items(), agents[1].state_dict().items()):
         if isinstance(a, torch.Tensor):
             torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
+
+
+def test_safe_tanh_is_torchrls_safetanh_noeps():
+    from torchrl.modules.distributions.utils import safetanh_noeps
+
+    from lrgp_torchrl.modules.fused import safe_tanh
+
+    u = torch.cat([torch.randn(1000) * 5, torch.tensor([0.0, 20.0, -20.0, 1e4, -1e4])])
+    for dtype in (torch.float32, torch.float64):
+        assert torch.equal(safe_tanh(u.to(dtype)), safetanh_noeps(u.to(dtype)))

@@ -213,7 +213,8 @@ class HierarchicalCollector(BaseCollector):
         self.state.start_episodes(mask, self._td["observation"], self._td["achieved_goal"])
 
     def _start_runs(self, mask: torch.Tensor):
-        self.state.start_runs(mask, self._td["observation"], self._td["achieved_goal"])
+        if bool(mask.any()):  # most proposal rounds start no run: skip the masked writes (B = 1 ticks)
+            self.state.start_runs(mask, self._td["observation"], self._td["achieved_goal"])
 
     # ------------------------------------------------------------------------------------------
     # 1. decide
@@ -266,10 +267,12 @@ class HierarchicalCollector(BaseCollector):
             elif not self.train:
                 s.noise = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s.noise)
             if self.train and self.high_buffer is not None and bool(bad.any()):
-                penalties.append(penalty_transitions(obs[bad], goal[bad], top[bad], self.penalty))
-            self.stack.push(goal, push)
-        if penalties:
-            self._write_high(torch.cat(penalties))
+                penalties.append((obs[bad], goal[bad], top[bad]))
+            if bool(push.any()):
+                self.stack.push(goal, push)
+        if penalties:  # one TensorDict for the tick's penalised proposals, in the order they were made
+            obs_p, goal_p, top_p = (torch.cat(x) for x in zip(*penalties))
+            self._write_high(penalty_transitions(obs_p, goal_p, top_p, self.penalty))
         return failed
 
     def _noisy(self, goal):

@@ -42,10 +42,19 @@ from tensordict.nn import NormalParamExtractor
 from tensordict.nn.utils import biased_softplus
 from torch import nn
 from torchrl.modules import TanhNormal
-from torchrl.modules.distributions.utils import safetanh_noeps
 from torchrl.objectives import DQNLoss, SACLoss
 
 _log = logging.getLogger(__name__)
+
+
+def safe_tanh(u: torch.Tensor) -> torch.Tensor:
+    """The forward of torchrl's ``safetanh_noeps`` (``TanhNormal``'s squashing: tanh clamped to
+    +-(1 - the dtype's resolution)), without its ``autograd.Function``: the fused arithmetic writes
+    its gradients by hand, and ``Function.apply`` binds its arguments through ``inspect.signature``
+    on every call, a quarter of a millisecond here, which one-env ticks pay per proposal and action.
+    ``tests/test_fused.py`` checks it equal to torchrl's."""
+    lim = 1.0 - torch.finfo(u.dtype).resolution
+    return u.tanh().clamp(-lim, lim)
 
 from .networks import GoalConditionedMLP
 
@@ -267,7 +276,7 @@ class FusedSAC:
         squashed ``t = tanh(mean + std noise)`` and ``std`` that the gradients need."""
         mean, std = self._loc_scale(out)
         u = torch.addcmul(mean, std, noise)
-        t = safetanh_noeps(u)
+        t = safe_tanh(u)
         action = torch.addcmul(self.loc, t, self.half)
         # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
         log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
@@ -280,7 +289,7 @@ class FusedSAC:
         (the mean pushed through tanh and the box), with the ``loc`` and ``scale`` it writes."""
         mean, std = self._loc_scale(_mlp(x, *self.actor))
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
-        return {"action": torch.addcmul(self.loc, safetanh_noeps(u), self.half), "loc": mean, "scale": std}
+        return {"action": torch.addcmul(self.loc, safe_tanh(u), self.half), "loc": mean, "scale": std}
 
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
