@@ -30,6 +30,7 @@ jobs() {
   echo "pendulum_lrgp_direct_s1 env=pendulum train.episodes=416 eval.every=32 seed=1"
   echo "pendulum_lrgp_direct_s2 env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
