@@ -258,9 +258,10 @@ _logged_fallbacks: set = set()
 def _fused_or_none(loss, compile, name: str):
     """The fused update of ``loss``, or None (the stock loss) where it does not apply, logged
     once per reason and process."""
-    reason = fused_update_or_reason(loss, compile=compile)
-    if not isinstance(reason, str):
-        return reason  # the fused update itself
+    update = fused_update_or_reason(loss, compile=compile)
+    if not isinstance(update, str):
+        return update
+    reason = update
     if reason not in _logged_fallbacks:
         _logged_fallbacks.add(reason)
         # TD3 and DDPG have no fused update by design (not a fallback): debug level; a DQN/SAC setting
@@ -343,8 +344,6 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         all: ``check_every`` (updates between host reads of the finiteness flag; default 1 on
             CPU, 100 elsewhere), ``weight_decay`` (AdamW default 0.01).
     """
-    if update_path not in UPDATE_PATHS:
-        raise ValueError(f"update_path must be one of {UPDATE_PATHS}, got {update_path!r}")
     if algorithm not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algorithm!r} for action space {type(action_spec).__name__}; "
                          f"choose one of {list(ALGORITHMS)}")

@@ -31,7 +31,7 @@ def build_env(cfg, batch: int, seed: int):
 
 def _agent_kwargs(acfg, name: str, device) -> dict:
     kw = dict(name=name, gamma=float(acfg.gamma), tau=float(acfg.tau), hidden=tuple(int(h) for h in acfg.hidden),
-              lr=float(acfg.lr), device=device, compile=None if acfg.compile is None else bool(acfg.compile),
+              lr=float(acfg.lr), device=device, compile=acfg.compile,
               update_path=str(acfg.update_path), **dict(acfg.kwargs))
     if acfg.algorithm == "sac":
         kw.update(alpha=float(acfg.alpha), fixed_alpha=bool(acfg.fixed_alpha))
