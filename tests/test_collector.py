@@ -6,6 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from lrgp_torchrl.collectors import GoalStack, HierarchicalCollector
+from lrgp_torchrl.data import HighLevelTransitionsTransform
 from lrgp_torchrl.envs import make_env
 
 
@@ -59,9 +60,14 @@ def rb(n=100_000):
     return ReplayBuffer(storage=LazyTensorStorage(n), batch_size=8)
 
 
+def high_rb(n=100_000, **kw):
+    """A high-level buffer as the collector needs it: with the transition expansion."""
+    return ReplayBuffer(storage=LazyTensorStorage(n), batch_size=8, transform=HighLevelTransitionsTransform(**kw))
+
+
 def collector(env, high, reach, hh=5, hl=4, **kw):
     return HierarchicalCollector(env, high, OracleLow(env), reach, None, low_horizon=hl, high_horizon=hh,
-                                 low_buffer=rb(), high_buffer=rb(), seed=0, **kw)
+                                 low_buffer=rb(), high_buffer=high_rb(), seed=0, **kw)
 
 
 def test_goal_stack_pops_every_achieved_goal_from_the_top():
@@ -160,7 +166,7 @@ def test_a_scripted_episode_pushes_pops_penalises_and_expands_as_written():
             return super().act(td, explore)
 
     c = HierarchicalCollector(env, Script(None), Recording(env), Within2(False), None, low_horizon=4, high_horizon=5,
-                              low_buffer=rb(), high_buffer=rb(), seed=0)
+                              low_buffer=rb(), high_buffer=high_rb(), seed=0)
     stats = next(iter(c))
     assert stats["success"].tolist() == [True]
     assert stats["proposals"].tolist() == [3] and stats["runs"].tolist() == [2]
@@ -215,7 +221,7 @@ def test_evaluation_mode_writes_nothing_and_fails_stuck_runs():
 
     reach = ConstReach(True)
     c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Spin(env), reach, None, low_horizon=2,
-                              high_horizon=3, train=False, low_buffer=rb(), high_buffer=rb(), seed=0)
+                              high_horizon=3, train=False, low_buffer=rb(), high_buffer=high_rb(), seed=0)
     stats = c.rollout_episodes()
     assert stats.shape[0] == 3 and stats["stuck"].all() and not stats["success"].any()
     assert len(c.low_buffer) == 0 and len(c.high_buffer) == 0 and reach.added == 0
@@ -238,7 +244,7 @@ def test_a_run_that_does_not_leave_its_cell_is_not_an_endpoint():
             return td
 
     c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Scripted(), ConstReach(True), None,
-                              low_horizon=2, high_horizon=3, train=True, low_buffer=rb(), high_buffer=rb(), seed=0)
+                              low_horizon=2, high_horizon=3, train=True, low_buffer=rb(), high_buffer=high_rb(), seed=0)
     c._init_state()
     _place(c, env, [0, 0, 0], [4, 4])  # facing +x, the goal in the far corner
     c._tick(), c._tick()
@@ -257,6 +263,8 @@ def test_collector_rejects_bad_arguments():
         HierarchicalCollector(env, None, None, None, low_horizon=0, high_horizon=5)
     with pytest.raises(ValueError, match="run_limit"):
         HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, run_limit="steps")
+    with pytest.raises(ValueError, match="HighLevelTransitionsTransform"):
+        HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, high_buffer=rb())
     with pytest.raises(ValueError, match="test_retry"):
         HierarchicalCollector(env, None, None, None, low_horizon=4, high_horizon=5, test_retry="always")
 
@@ -349,7 +357,7 @@ def test_never_visited_proposals_are_penalised():
     assert env.walls[3, 0]
     high = ScriptedHigh(lambda obs, g: wall.expand(obs.shape[0], 2).clone())
     c = HierarchicalCollector(env, high, OracleLow(env), ConstReach(False), visited, low_horizon=4,
-                              high_horizon=3, low_buffer=rb(), high_buffer=rb(), seed=0)
+                              high_horizon=3, low_buffer=rb(), high_buffer=high_rb(), seed=0)
     stats = next(iter(c))
     assert (stats["proposals"] == 3).all()
     d = c.high_buffer[: len(c.high_buffer)]
@@ -359,7 +367,7 @@ def test_never_visited_proposals_are_penalised():
     # only the repeats (equal to the top goal, now the wall) are penalised
     env2 = make_env("minigrid_fourrooms", batch_size=(2,), size=7, seed=5)
     c2 = HierarchicalCollector(env2, high, OracleLow(env2), ConstReach(False), VisitedGoals(env2.goal_space),
-                               low_horizon=4, high_horizon=3, low_buffer=rb(), high_buffer=rb(), seed=0)
+                               low_horizon=4, high_horizon=3, low_buffer=rb(), high_buffer=high_rb(), seed=0)
     c2.epsilon = 1.0
     next(iter(c2))
     d2 = c2.high_buffer[: len(c2.high_buffer)]
@@ -527,7 +535,7 @@ def test_reachability_negatives_come_only_from_runs_that_used_their_horizon():
         env = make_env("minigrid_empty", batch_size=(1,), size=5, seed=0, max_steps=max_steps)
         reach = Recording()
         c = HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), OracleLow(env), reach, None, low_horizon=hl,
-                                  high_horizon=5, run_limit="actions", low_buffer=rb(), high_buffer=rb(), seed=0,
+                                  high_horizon=5, run_limit="actions", low_buffer=rb(), high_buffer=high_rb(), seed=0,
                                   reset_finished=False)
         c._init_state()
         _place(c, env, [0, 0, 0], [3, 0])  # 3 forward moves away

@@ -301,3 +301,26 @@ def test_transform_bad_input():
 
     with pytest.raises(RuntimeError, match="replay-buffer transform"):
         TransformedEnv(make_env("minigrid_empty", size=5), HighLevelTransitionsTransform()).rollout(2)
+
+
+def test_transform_passes_complete_transitions_and_encodes_goals_as_actions():
+    """Penalty transitions go through the same buffer unexpanded; ``goal_to_action`` encodes the
+    proposed goal of every row written, expanded or complete."""
+    from lrgp_torchrl.data import penalty_transitions
+
+    def encode(goals):
+        return goals * 10.0
+
+    rb = _rb(goal_to_action=encode)
+    ds, dg = abcd_endpoints()["observation"].shape[-1], abcd_endpoints()["achieved_goal"].shape[-1]
+    obs, prop, top = torch.randn(2, ds), torch.randn(2, dg), torch.randn(2, dg)
+    penalties = penalty_transitions(obs, prop, top, -16.0)
+    rb.extend(penalties.clone())
+    assert len(rb) == 2
+    assert torch.equal(rb[:2]["action"], prop * 10.0)
+    assert (rb[:2].exclude("action") == penalties.exclude("action")).all()
+    rb.extend(abcd_endpoints())
+    expanded = high_level_transitions(abcd_endpoints())
+    assert len(rb) == 9 and torch.equal(rb[2:]["action"], expanded["action"] * 10.0)
+    with pytest.raises(TypeError, match="callable"):
+        _rb(goal_to_action=3)

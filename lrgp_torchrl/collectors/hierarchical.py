@@ -36,7 +36,7 @@ from torchrl.collectors import BaseCollector
 
 from ..choices import RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES
 from ..data.her import HindsightExperienceReplay
-from ..data.high_level import batched_high_level_transitions, penalty_transitions
+from ..data.high_level import HighLevelTransitionsTransform, penalty_transitions
 from ..data.reachability import Reachability, run_reachable_pairs
 from ..data.visited_goals import VisitedGoals
 from ..envs.base import GoalEnv
@@ -79,6 +79,18 @@ class _Step(NamedTuple):
     reached: torch.Tensor     # acting envs whose next state achieves their top goal
 
 
+def _find_transform(buffer, kind: type):
+    """The first ``kind`` among a replay buffer's transforms (``ReplayBuffer.transform``, a
+    ``Compose``), or None."""
+    transform = getattr(buffer, "transform", None)
+    if transform is None:
+        return None
+    for t in (transform if hasattr(transform, "__iter__") else [transform]):
+        if isinstance(t, kind):
+            return t
+    return None
+
+
 class HierarchicalCollector(BaseCollector):
     """Collects LRGP episodes on a batched goal env (see the module docstring).
 
@@ -95,10 +107,14 @@ class HierarchicalCollector(BaseCollector):
         train: training mode (explore, write buffers and tables) or evaluation mode (deterministic
             policies, epsilon 0, no writes; a penalised proposal is retried with noise, see
             ``test_retry``; a run that ends where it started fails the episode).
-        low_buffer / high_buffer: replay buffers (``extend``) for the low and high transitions.
+        low_buffer: replay buffer (``extend``) of the low transitions, or None.
+        high_buffer: replay buffer of the high transitions, or None: it must carry a
+            :class:`~lrgp_torchrl.data.HighLevelTransitionsTransform` (the expansion of Section
+            4.3.2 and its estimator live there), which the collector extends with each finished
+            episode's run endpoints (padded ``[E, L]`` with a ``"mask"``) and with the penalty
+            transitions; a transform without ``goal_to_action`` gets ``high.goal_to_action``.
         her: a :class:`~lrgp_torchrl.data.HindsightExperienceReplay` over the B envs, or None
             (low transitions are then written as they are, every step).
-        estimator / one_run_pairs: of :func:`~lrgp_torchrl.data.high_level_transitions`.
         penalty: reward of penalised proposals; default ``-(Hh + 1)`` (thesis).
         test_retry: evaluation only: which penalised proposals make the next one noisy (Section
             4.3.4: "a new one is drawn using some noise to avoid repetition"): ``"not_allowed"``
@@ -134,8 +150,6 @@ class HierarchicalCollector(BaseCollector):
         low_buffer=None,
         high_buffer=None,
         her: HindsightExperienceReplay | None = None,
-        estimator: str = "monte_carlo",
-        one_run_pairs: bool = True,
         penalty: float | None = None,
         test_retry: str = "not_allowed",
         retry_noise: str = "uniform",
@@ -164,7 +178,14 @@ class HierarchicalCollector(BaseCollector):
         self.low_horizon, self.high_horizon, self.run_limit = low_horizon, high_horizon, run_limit
         self.train = train
         self.low_buffer, self.high_buffer, self.her = low_buffer, high_buffer, her
-        self.estimator, self.one_run_pairs = estimator, one_run_pairs
+        if high_buffer is not None:
+            expansion = _find_transform(high_buffer, HighLevelTransitionsTransform)
+            if expansion is None:
+                raise ValueError("high_buffer must carry a HighLevelTransitionsTransform (the high-level transition "
+                                 "expansion, Section 4.3.2): ReplayBuffer(storage=..., transform="
+                                 "HighLevelTransitionsTransform(estimator, one_run_pairs))")
+            if expansion.goal_to_action is None:
+                expansion.goal_to_action = high.goal_to_action
         self.penalty = float(-(high_horizon + 1) if penalty is None else penalty)
         self.test_retry, self.retry_noise = test_retry, retry_noise
         self.episodes_per_batch, self.total_episodes = episodes_per_batch, total_episodes
@@ -272,7 +293,7 @@ class HierarchicalCollector(BaseCollector):
                 self.stack.push(goal, push)
         if penalties:  # one TensorDict for the tick's penalised proposals, in the order they were made
             obs_p, goal_p, top_p = (torch.cat(x) for x in zip(*penalties))
-            self._write_high(penalty_transitions(obs_p, goal_p, top_p, self.penalty))
+            self.high_buffer.extend(penalty_transitions(obs_p, goal_p, top_p, self.penalty))
         return failed
 
     def _noisy(self, goal):
@@ -440,16 +461,11 @@ class HierarchicalCollector(BaseCollector):
         if self.high_buffer is None:
             return
         s = self.state
-        endpoints = TensorDict(observation=s.end_obs[ended], achieved_goal=s.end_ag[ended],
-                               batch_size=[int(ended.sum()), s.end_obs.shape[1]])
-        out = batched_high_level_transitions(endpoints, s.n_endpoints[ended], estimator=self.estimator,
-                                             one_run_pairs=self.one_run_pairs)
-        if out.batch_size[0]:
-            self._write_high(out)
-
-    def _write_high(self, td: TensorDictBase):
-        td.set("action", self.high.goal_to_action(td["action"]))
-        self.high_buffer.extend(td)
+        n_ended, length = int(ended.sum()), s.end_obs.shape[1]
+        # endpoints 0..n of each finished episode: a prefix mask, as HighLevelTransitionsTransform reads it
+        mask = torch.arange(length, device=self.device) <= s.n_endpoints[ended].unsqueeze(-1)
+        self.high_buffer.extend(TensorDict(observation=s.end_obs[ended], achieved_goal=s.end_ag[ended], mask=mask,
+                                           batch_size=[n_ended, length]))
 
     # ------------------------------------------------------------------------------------------
     # BaseCollector API

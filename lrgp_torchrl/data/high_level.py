@@ -28,12 +28,15 @@ Runs that did not move the agent are skipped by the caller (the collector), not 
 
 :class:`HighLevelTransitionsTransform` offers the same expansion as a write-side replay-buffer
 transform: a ``ReplayBuffer`` fed one episode's run endpoints (or a padded batch of episodes)
-writes that episode's high-level transitions.
+writes that episode's high-level transitions. It is how the training program writes its
+high-level buffer: the collector extends it with the finished episodes' endpoints and with the
+penalty transitions, which it passes through.
 """
 from __future__ import annotations
 
 import math
 import operator
+from typing import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -238,7 +241,9 @@ def penalty_transitions(
 
 class HighLevelTransitionsTransform(WriteSideTransform):
     """The high-level transition expansion (thesis Section 4.3.2) as a write-side replay-buffer
-    transform (docs/design.md: "ReplayBuffers with HER and LRGP high-level transforms").
+    transform (docs/design.md: "ReplayBuffers with HER and LRGP high-level transforms"); the
+    training program's high-level buffer carries one, and the
+    :class:`~lrgp_torchrl.collectors.HierarchicalCollector` writes through it.
 
     ``ReplayBuffer(storage=LazyTensorStorage(N), transform=HighLevelTransitionsTransform())``:
     ``rb.extend(endpoints)`` with one episode's run endpoints (``[n+1]``, ``observation`` and
@@ -247,8 +252,13 @@ class HighLevelTransitionsTransform(WriteSideTransform):
     episodes ``[E, L]`` needs a boolean ``mask_key`` entry ``[E, L]`` that is True on each
     episode's endpoints ``0..n_e`` (a prefix of its row, as ``torchrl``'s ``split_trajectories``
     marks padded trajectories), and writes the episodes' transitions one episode after the other
-    (:func:`batched_high_level_transitions`). Penalty transitions (:func:`penalty_transitions`)
-    are complete transitions already: extend the buffer with them directly.
+    (:func:`batched_high_level_transitions`). Complete transitions (a TensorDict with a ``"next"``
+    entry, e.g. :func:`penalty_transitions`) are written as they are, so that one buffer takes both.
+
+    ``goal_to_action``: how the high agent's loss reads a proposed goal (the ``"action"`` of every
+    row written, expanded or complete), e.g. :meth:`~lrgp_torchrl.modules.GoalProposer.goal_to_action`
+    (a cell index for DDQN, the goal scaled to the action box otherwise); None writes goals as they
+    are. A collector given a buffer whose transform has none sets it to its high agent's.
 
     It works as :class:`~lrgp_torchrl.data.HERTransform` does: ``ReplayBuffer.extend`` writes what
     ``inv`` returns, whose batch size may differ from the input's, and ``None`` (an episode of
@@ -263,23 +273,34 @@ class HighLevelTransitionsTransform(WriteSideTransform):
         one_run_pairs: also emit the one-run transitions ``(i, i+1, i+1)`` (the thesis; the
             author's code: ``False``).
         mask_key: the key of the valid-endpoint mask of a padded ``[E, L]`` batch.
+        goal_to_action: maps goals ``[M, goal_dim]`` to the high agent's actions, or None.
     """
 
-    def __init__(self, estimator: str = "monte_carlo", one_run_pairs: bool = True, mask_key="mask"):
+    def __init__(self, estimator: str = "monte_carlo", one_run_pairs: bool = True, mask_key="mask",
+                 goal_to_action: Callable[[torch.Tensor], torch.Tensor] | None = None):
         _check_estimator(estimator)
+        if goal_to_action is not None and not callable(goal_to_action):
+            raise TypeError(f"goal_to_action must be callable or None, got {type(goal_to_action).__name__}")
         super().__init__()
         self.estimator, self.one_run_pairs, self.mask_key = estimator, bool(one_run_pairs), mask_key
+        self.goal_to_action = goal_to_action
 
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not isinstance(tensordict, TensorDictBase):
             raise TypeError(f"expected a TensorDict of run endpoints, got {type(tensordict).__name__}")
-        if tensordict.batch_dims == 1:
-            return high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
-        if tensordict.batch_dims == 2:
-            return batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
-                                                  self.one_run_pairs)
-        raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
-                         f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")
+        if "next" in tensordict.keys():
+            out = tensordict  # complete transitions (penalties): written as they are
+        elif tensordict.batch_dims == 1:
+            out = high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
+        elif tensordict.batch_dims == 2:
+            out = batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
+                                                 self.one_run_pairs)
+        else:
+            raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
+                             f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")
+        if self.goal_to_action is not None and out.batch_size[0]:
+            out.set("action", self.goal_to_action(out.get("action")))
+        return out
 
     def _n_runs(self, endpoints: TensorDictBase) -> torch.Tensor:
         mask = endpoints.get(self.mask_key, None)

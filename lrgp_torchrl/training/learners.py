@@ -12,6 +12,7 @@ from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
 from ..data.her import HERTransform
+from ..data.high_level import HighLevelTransitionsTransform
 from . import builders
 from .checkpoint import buffer_state_dict, load_buffer_state_dict
 
@@ -59,12 +60,13 @@ class LRGPLearner(_Learner):
         self.low = builders.build_low_agent(cfg, self.env)
         self.high, self.proposer = builders.build_high_agent(cfg, self.env)
         self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
-        self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device)
+        self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
+            lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action))
         self.reachability = builders.build_reachability(cfg, self.env)
         self.visited = builders.build_visited_goals(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
         common = dict(low_horizon=lrgp.low_horizon, high_horizon=lrgp.high_horizon, run_limit=lrgp.run_limit,
-                      estimator=lrgp.estimator, one_run_pairs=lrgp.one_run_pairs, penalty=lrgp.penalty)
+                      penalty=lrgp.penalty)
         self.collector = HierarchicalCollector(
             self.env, self.proposer, self.low, self.reachability, self.visited, train=True,
             low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
