@@ -69,6 +69,27 @@ def test_mlp_scales_inputs_to_unit_box():
     assert out.shape == (4, 7, 1)
 
 
+def test_unbounded_specs_leave_inputs_unscaled_and_policies_see_them():
+    """TorchRL's Unbounded spec carries a box of +-float32 max: read as bounds it would scale an
+    observation to ~0 and a policy would not see its own state (PointMaze, before this test)."""
+    from lrgp_torchrl.modules import bounds_of
+
+    low, high = bounds_of(Unbounded(shape=(4,)))
+    assert torch.isinf(low).all() and torch.isinf(high).all() and (low < 0).all()
+    big = torch.finfo(torch.float32).max
+    low, high = bounds_of(Bounded(torch.tensor([-big, 0.0]), torch.tensor([big, 1.0]), shape=(2,)))
+    assert low.tolist() == [-math.inf, 0.0] and high.tolist() == [math.inf, 1.0]
+    obs_spec, goal_spec = Unbounded(shape=(4,)), Bounded(-1.5, 1.5, shape=(2,))
+    action_spec = Bounded(-1.0, 1.0, shape=(2,))
+    for algo in ("sac", "td3"):
+        agent = make_agent(algo, obs_spec, goal_spec, action_spec, hidden=(32, 32))
+        goal = torch.zeros(8, 2)
+        td = TensorDict(observation=torch.zeros(8, 4), desired_goal=goal, batch_size=[8])
+        moved = TensorDict(observation=torch.full((8, 4), 1.0), desired_goal=goal, batch_size=[8])
+        a, b = agent.act(td, explore=False)["action"], agent.act(moved, explore=False)["action"]
+        assert (a - b).abs().max() > 1e-3, algo
+
+
 def test_mlp_rejects_bad_bounds_and_inputs():
     with pytest.raises(ValueError, match="high < low"):
         GoalConditionedMLP(([1.0], [0.0]), ([0], [1]), 2)

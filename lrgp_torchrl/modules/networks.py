@@ -11,20 +11,33 @@ from typing import Sequence
 
 import torch
 from torch import nn
+from torchrl.data import Unbounded
 
 __all__ = ["GoalConditionedMLP", "ScaledTanh", "bounds_of"]
 
 
 def bounds_of(spec, dim: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """``(low, high)`` of a spec as flat float tensors of its last dimension (``-inf, inf`` for an
-    unbounded spec)."""
-    space = getattr(spec, "space", None)
+    unbounded spec or dimension).
+
+    TorchRL's ``Unbounded`` continuous spec carries a box too, whose bounds are the dtype's
+    largest finite values (``+-3.4e38`` for float32), and a gymnasium ``Box(-inf, inf)`` may come
+    through as such: read as bounds, they would scale an input by ``~3e-39``, i.e. to zero (every
+    policy on PointMaze was blind to its own state that way). Bounds at the dtype's limit are
+    therefore returned as infinite."""
     n = dim if dim is not None else int(spec.shape[-1]) if len(spec.shape) else 1
+    unbounded = torch.full((n,), -float("inf")), torch.full((n,), float("inf"))
+    if isinstance(spec, Unbounded):
+        return unbounded
+    space = getattr(spec, "space", None)
     if space is not None and hasattr(space, "low") and hasattr(space, "high"):
-        low = torch.as_tensor(space.low, dtype=torch.float32).reshape(-1, n)[0]
-        high = torch.as_tensor(space.high, dtype=torch.float32).reshape(-1, n)[0]
-        return low.clone(), high.clone()
-    return torch.full((n,), -float("inf")), torch.full((n,), float("inf"))
+        low = torch.as_tensor(space.low, dtype=torch.float32).reshape(-1, n)[0].clone()
+        high = torch.as_tensor(space.high, dtype=torch.float32).reshape(-1, n)[0].clone()
+        limit = torch.finfo(torch.float32).max
+        low = torch.where(low <= -limit, unbounded[0], low)
+        high = torch.where(high >= limit, unbounded[1], high)
+        return low, high
+    return unbounded
 
 
 class ScaledTanh(nn.Module):
