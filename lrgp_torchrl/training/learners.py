@@ -225,13 +225,12 @@ class FlatLearner(_Learner):
         self.env.load_env_state(state["env"])
         self.eval_env.load_env_state(state["eval_env"])
         c = self.collector
-        # private attributes, on purpose: the stock Collector.load_state_dict restores frames, iter and
-        # the trajectory pool but then starts fresh trajectories (new trajectory ids in its carrier), and
-        # no public API restores the carrier, the observations its next step acts on; a resumed run
-        # would not continue the episodes in progress exactly (tests/test_train.py checks it does)
-        c._frames, c._iter = state["collector"]["frames"], state["collector"]["iter"]
-        if "traj_pool" in state["collector"]:
-            c._traj_pool.load_state_dict(state["collector"]["traj_pool"])
+        # frames, iter and the trajectory pool through the public API (strict=False: the env and
+        # the policy are restored above); it then starts fresh trajectories in its carrier
+        c.load_state_dict(state["collector"], strict=False)
+        # the carrier (the observations the next step acts on) is a private attribute, on purpose: no
+        # public API restores it, and without it a resumed run would not continue the episodes in
+        # progress exactly (tests/test_train.py checks it does)
         c._carrier.update(TensorDict(state["carrier"], batch_size=c._carrier.batch_size, device=c._carrier.device))
 
 
