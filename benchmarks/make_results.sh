@@ -59,10 +59,11 @@ agg "$R"/lrgp_pendulum_b16_s0 "$R"/sac_pendulum_s0 "$R"/sacher_pendulum_s0 --gro
 agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
     --out docs/results/pendulum10k.md --plot docs/img/pendulum10k.png \
     --title "Goal Pendulum: LRGP (SAC/SAC) vs SAC+HER, 10,000 episodes (the thesis's budget), seed 0, B=16 (before the reset fix)"
-# PointMaze UMaze (gymnasium-robotics through the adapter)
-agg "$R"/pointmaze_sacher_auto_s0 "$R"/pointmaze_lrgp_auto{,_norunpairs}_s0 "$R"/pointmaze_lrgp_auto_hl50{,_norunpairs,_mlp}_s0 \
-    --group-by algorithm,lrgp.low_horizon,lrgp.reachability,lrgp.one_run_pairs --out docs/results/pointmaze.md --plot docs/img/pointmaze.png \
-    --title "PointMaze UMaze (gymnasium-robotics): LRGP vs SAC+HER, 3,000 episodes, seed 0, B=16 (before the reset fix)"
+# PointMaze UMaze (gymnasium-robotics through the adapter), after the observation-bounds fix (commit
+# 93ed671): env=pointmaze defaults, 3 seeds each, and the old defaults (seed 0)
+agg "$R"/pointmaze_{lrgp,sacher}_s{0,1,2} "$R"/pointmaze_{lrgp,sacher}_olddefaults_s0 --group-by run \
+    --out docs/results/pointmaze.md --plot docs/img/pointmaze.png \
+    --title "PointMaze UMaze: LRGP (SAC/SAC) vs SAC+HER, 3 seeds, B=16"
 # the thesis's preliminary studies (Section 5.2; lrgp_empty_s* is the SAC / Monte Carlo / Hl=4 row)
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/high_{ddqn,td3,ddpg}_empty_s{0,1,2} --group-by agent.high.algorithm \
     --out docs/results/high_learners.md --plot docs/img/high_learners.png \

@@ -33,8 +33,17 @@ jobs() {
   echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
+  # --- PointMaze UMaze through the gymnasium adapter (the .[robotics] extra; not a thesis env), made
+  # after the observation-bounds fix (commit 93ed671): the env=pointmaze defaults, and the old ones
+  for s in 0 1 2; do
+    echo "pointmaze_lrgp_s$s env=pointmaze eval.every=32 seed=$s"
+    echo "pointmaze_sacher_s$s algo=sac_her env=pointmaze eval.every=32 seed=$s"
+  done
+  old="env.gamma=0.95 env.sac_fixed_alpha=true env.low_updates_per_episode=5 env.high_updates_per_episode=5 env.one_run_pairs=true env.test_retry=not_allowed"
+  echo "pointmaze_lrgp_olddefaults_s0 env=pointmaze $old eval.every=32 seed=0"
+  echo "pointmaze_sacher_olddefaults_s0 algo=sac_her env=pointmaze $old eval.every=32 seed=0"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
-  # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*, pointmaze_sacher*) now give
+  # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*) now give
   # different numbers; `git checkout d357e79` reproduces them.
   for s in 0 1 2; do
     echo "lrgp_fourrooms_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
@@ -84,16 +93,6 @@ jobs() {
     echo "${a/_/}_pendulum_ms1000_g098_auto_s0 algo=$a env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0 env.max_steps=1000 env.gamma=0.98 agent.low.fixed_alpha=false"
   done
   echo "sacher_pendulum_g098_auto_her4_s0 algo=sac_her env=pendulum_thesis train.episodes=3000 train.num_envs=16 seed=0 env.gamma=0.98 agent.low.fixed_alpha=false her.n_relabel=4"
-  # PointMaze UMaze through the gymnasium adapter (needs the .[robotics] extra; not a thesis env), SAC at
-  # both levels with a learned low-level alpha
-  echo "pointmaze_lrgp_auto_s0 env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
-  echo "pointmaze_sacher_auto_s0 algo=sac_her env=pointmaze agent.low.fixed_alpha=false train.episodes=3000 train.num_envs=16 seed=0"
-  echo "pointmaze_lrgp_auto_hl50_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 train.episodes=3000 train.num_envs=16 seed=0"
-  echo "pointmaze_lrgp_auto_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
-  echo "pointmaze_lrgp_auto_hl50_norunpairs_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.one_run_pairs=false train.episodes=3000 train.num_envs=16 seed=0"
-  echo "pointmaze_lrgp_auto_hl50_mlp_s0 env=pointmaze agent.low.fixed_alpha=false env.low_horizon=50 env.high_horizon=6 lrgp.reachability=mlp train.episodes=3000 train.num_envs=16 seed=0"
-  # ... and with the Pendulum's learning settings (2026-12-17; made with the tolerance "stuck" rule, since changed)
-  echo "pointmaze_lrgp_pendsettings_s0 env=pointmaze env.gamma=0.98 env.sac_fixed_alpha=false env.low_updates_per_episode=150 env.high_updates_per_episode=30 env.one_run_pairs=false env.test_retry=direct train.episodes=320 eval.every=32 seed=0"
   # the thesis's preliminary studies (Section 5.2), Empty 15x15 unless said otherwise:
   # base learner of the high level (Figure 5.4; SAC is lrgp_empty_s*), Bellman against Monte Carlo
   # estimation (Figure 5.5), Hl = 8 against 4 (Figure 5.8), FourRooms without the visited-goal

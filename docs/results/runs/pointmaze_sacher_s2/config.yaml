@@ -1,5 +1,5 @@
-algorithm: lrgp
-seed: 0
+algorithm: sac_her
+seed: 2
 device: cpu
 resume: null
 threads: 1
@@ -16,10 +16,10 @@ env:
   run_limit: actions
   visited_goals: true
   low_updates_per_episode: 150
-  high_updates_per_episode: 30
+  high_updates_per_episode: 5
   sac_fixed_alpha: false
-  one_run_pairs: false
-  test_retry: direct
+  one_run_pairs: true
+  test_retry: not_allowed
 agent:
   high:
     algorithm: sac
@@ -37,7 +37,7 @@ agent:
     batch_size: 256
     updates_per_episode: ${env.high_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
   low:
     algorithm: sac
@@ -55,23 +55,22 @@ agent:
     batch_size: 256
     updates_per_episode: ${env.low_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
 lrgp:
-  low_horizon: ${env.low_horizon}
-  high_horizon: ${env.high_horizon}
-  run_limit: ${env.run_limit}
+  low_horizon: 4
+  high_horizon: 15
+  run_limit: actions
   estimator: monte_carlo
-  one_run_pairs: ${env.one_run_pairs}
+  one_run_pairs: true
   reachability: table
   reachability_capacity: 100000
-  visited_goals: ${env.visited_goals}
+  visited_goals: false
   penalty: null
   reachability_updates: 5
-  test_retry: ${env.test_retry}
+  test_retry: not_allowed
   retry_noise: uniform
 her:
-  enabled: true
   strategy: future
   n_relabel: 1
 exploration:
@@ -85,12 +84,12 @@ exploration:
   - - 2000
     - 0.1
 train:
-  episodes: 320
+  episodes: 192
   num_envs: 16
   checkpoint_every: 1000
   checkpoint_minutes: 2.0
   progress: lines
-  log_every: 32
+  log_every: 50
   stop_at_success: null
 eval:
   every: 32

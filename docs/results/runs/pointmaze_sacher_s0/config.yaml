@@ -1,4 +1,4 @@
-algorithm: lrgp
+algorithm: sac_her
 seed: 0
 device: cpu
 resume: null
@@ -10,11 +10,16 @@ env:
   kwargs:
     maze: UMaze
   episodes: 3000
-  gamma: 0.95
-  low_horizon: 50
-  high_horizon: 6
+  gamma: 0.98
+  low_horizon: 25
+  high_horizon: 12
   run_limit: actions
   visited_goals: true
+  low_updates_per_episode: 150
+  high_updates_per_episode: 5
+  sac_fixed_alpha: false
+  one_run_pairs: true
+  test_retry: not_allowed
 agent:
   high:
     algorithm: sac
@@ -27,12 +32,12 @@ agent:
     - 128
     lr: 0.0003
     alpha: 1.0
-    fixed_alpha: true
+    fixed_alpha: ${env.sac_fixed_alpha}
     buffer_size: 1000000
     batch_size: 256
-    updates_per_episode: 5
+    updates_per_episode: ${env.high_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
   low:
     algorithm: sac
@@ -45,27 +50,27 @@ agent:
     - 128
     lr: 0.0003
     alpha: 1.0
-    fixed_alpha: false
+    fixed_alpha: ${env.sac_fixed_alpha}
     buffer_size: 500000
     batch_size: 256
-    updates_per_episode: 5
+    updates_per_episode: ${env.low_updates_per_episode}
     compile: false
-    fused: true
+    update_path: fused
     kwargs: {}
 lrgp:
-  low_horizon: ${env.low_horizon}
-  high_horizon: ${env.high_horizon}
-  run_limit: ${env.run_limit}
+  low_horizon: 4
+  high_horizon: 15
+  run_limit: actions
   estimator: monte_carlo
   one_run_pairs: true
-  reachability: mlp
+  reachability: table
   reachability_capacity: 100000
-  visited_goals: ${env.visited_goals}
+  visited_goals: false
   penalty: null
   reachability_updates: 5
   test_retry: not_allowed
+  retry_noise: uniform
 her:
-  enabled: true
   strategy: future
   n_relabel: 1
 exploration:
@@ -79,13 +84,15 @@ exploration:
   - - 2000
     - 0.1
 train:
-  episodes: 3000
+  episodes: 192
   num_envs: 16
   checkpoint_every: 1000
+  checkpoint_minutes: 2.0
   progress: lines
-  log_every: 250
+  log_every: 50
+  stop_at_success: null
 eval:
-  every: 50
+  every: 32
   episodes: 50
   seed_offset: 10000
 logger:
