@@ -552,3 +552,61 @@ def test_a_non_finite_proposal_raises():
     c = collector(env, ScriptedHigh(lambda o, g: torch.full_like(g, float("nan"))), ConstReach(False))
     with pytest.raises(RuntimeError, match="non-finite goal"):
         next(iter(c))
+
+
+def test_resume_on_a_wrapped_gymnasium_env_starts_fresh_episodes():
+    """A gymnasium env's state cannot be saved: a collector restored on one must restart its
+    episodes, not continue HER's pending steps on envs that were reset meanwhile (which overran
+    max_episode_steps on PointMaze before: HER raised on the first resumed episode)."""
+    gymnasium = pytest.importorskip("gymnasium")
+    import numpy as np
+    from gymnasium import spaces
+
+    from lrgp_torchrl.data import HindsightExperienceReplay
+    from lrgp_torchrl.envs.gym_adapter import make_gym_goal_env
+
+    class Drift(gymnasium.Env):
+        """A point in [-1, 1]^2 moved by 0.1 * action towards a random goal."""
+        def __init__(self):
+            box = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float64)
+            self.observation_space = spaces.Dict(observation=box, achieved_goal=box, desired_goal=box)
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+            self.distance_threshold = 0.05
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.pos, self.goal = self.np_random.uniform(-1, 1, 2), self.np_random.uniform(-1, 1, 2)
+            return dict(observation=self.pos.copy(), achieved_goal=self.pos.copy(), desired_goal=self.goal.copy()), {}
+
+        def step(self, action):
+            self.pos = np.clip(self.pos + 0.1 * np.asarray(action, dtype=np.float64), -1, 1)
+            obs = dict(observation=self.pos.copy(), achieved_goal=self.pos.copy(), desired_goal=self.goal.copy())
+            return obs, -1.0, False, False, {}
+
+    if "DriftGoal-v0" not in gymnasium.registry:
+        gymnasium.register("DriftGoal-v0", entry_point=Drift, max_episode_steps=6)
+
+    class Still:
+        def act(self, td, explore=True):
+            td["action"] = torch.zeros(td.batch_size[0], 2)
+            return td
+
+    def make(seed):
+        env = make_gym_goal_env("DriftGoal-v0", batch_size=(2,), seed=seed)
+        assert env.restores_episodes is False
+        her = HindsightExperienceReplay(env.goal_achieved, 2, env.max_episode_steps)
+        return HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Still(), ConstReach(True), None,
+                                     low_horizon=3, high_horizon=2, low_buffer=rb(), high_buffer=high_rb(),
+                                     her=her, seed=0)
+
+    c = make(0)
+    c._init_state()
+    for _ in range(4):  # 4 of an episode's 6 steps
+        c._tick()
+    assert c.her.state_dict()  # steps are pending
+    state = c.state_dict()
+    c2 = make(0)
+    c2.load_state_dict(state)
+    assert c2.episodes == c.episodes and c2.env_steps == c.env_steps
+    episodes = [next(iter(c2)) for _ in range(3)]  # before the fix: HER's episode overran 6 steps
+    assert sum(e.shape[0] for e in episodes) >= 3

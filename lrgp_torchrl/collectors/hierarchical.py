@@ -528,8 +528,15 @@ class HierarchicalCollector(BaseCollector):
         return out
 
     def load_state_dict(self, state_dict: OrderedDict) -> None:
+        """Restore :meth:`state_dict`. On an env that cannot restore its episodes in progress
+        (``env.restores_episodes`` False: a wrapped gymnasium env) only the counters and the
+        generator are restored, and collection starts fresh episodes (HER's pending steps of the
+        old ones are dropped, as they would be continued by different env states)."""
         self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
         self.generator.set_state(state_dict["generator"])
+        if not getattr(self.env, "restores_episodes", True):
+            self._td = None  # the next iteration resets every env
+            return
         if "s" in state_dict:
             if self._td is None:
                 self._init_state()

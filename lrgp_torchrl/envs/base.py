@@ -34,6 +34,10 @@ class GoalEnv(EnvBase):
     forward_action: int | None = None
     #: names of the tensors that hold the envs' current state (saved by :meth:`env_state`)
     _state_keys: tuple[str, ...] = ()
+    #: whether :meth:`env_state` / :meth:`load_env_state` restore the episodes in progress (our
+    #: envs: their state tensors and RNG). A wrapped third-party env cannot (a gymnasium env's
+    #: internals are not serialisable in general): a run resumed on it starts fresh episodes.
+    restores_episodes: bool = True
 
     def __init__(self, *, batch_size=(), seed: int | None = None, device="cpu"):
         super().__init__(device=device, batch_size=torch.Size(batch_size))

@@ -70,6 +70,9 @@ class GymGoalEnv(GoalEnv):
         device: where the tensordicts live.
     """
 
+    # the wrapped gymnasium env's state (e.g. MuJoCo's) is not saved: a resumed run restarts episodes
+    restores_episodes = False
+
     def __init__(self, env, *, tolerance: float | None = None, goal_tolerance=None,
                  max_episode_steps: int | None = None, goal_low=None, goal_high=None,
                  seed: int | None = None, device="cpu"):

@@ -219,7 +219,11 @@ class FlatLearner(_Learner):
     def load_state_dict(self, state: dict):
         self.load_policy_state(state)
         load_buffer_state_dict(self.low_buffer, state["low_buffer"])
-        if self.her is not None:
+        # an env that cannot restore its episodes in progress (a wrapped gymnasium env) continues
+        # from the fresh reset the collector made when it was built: HER's pending steps of the old
+        # episodes and the old carrier are dropped
+        restores = self.env.restores_episodes
+        if self.her is not None and restores:
             self.her.load_state_dict(state["her"])
         self._env_steps = state["env_steps"]
         self.env.load_env_state(state["env"])
@@ -228,6 +232,8 @@ class FlatLearner(_Learner):
         # frames, iter and the trajectory pool through the public API (strict=False: the env and
         # the policy are restored above); it then starts fresh trajectories in its carrier
         c.load_state_dict(state["collector"], strict=False)
+        if not restores:
+            return
         # the carrier (the observations the next step acts on) is a private attribute, on purpose: no
         # public API restores it, and without it a resumed run would not continue the episodes in
         # progress exactly (tests/test_train.py checks it does)
