@@ -241,6 +241,20 @@ def test_episode_overflow_raises_and_keeps_state():
         HindsightExperienceReplay(all_equal, 2, 3).add(rollout)
 
 
+def test_drop_pending_forgets_unfinished_episodes():
+    """After drop_pending (a resume on envs that restart their episodes) the old steps are gone:
+    a new episode as long as max_episode_steps fits and is written alone."""
+    ticks = stream([[4], [2, 2]])
+    her = HindsightExperienceReplay(all_equal, batch_size=2, max_episode_steps=3, n_relabel=1)
+    her.add(ticks[0])
+    assert her.lengths.tolist() == [1, 1]  # without the drop, env 0's next 3-step episode overflows
+    her.drop_pending()
+    assert her.lengths.tolist() == [0, 0]
+    fresh = stream([[3], [3]])
+    outs = [her.add(s) for s in fresh]
+    assert [o.batch_size[0] for o in outs] == [0, 0, 2 * 3 * 2]  # two 3-step episodes, originals + 1 relabel each
+
+
 def test_bad_step_input():
     her = HindsightExperienceReplay(all_equal, batch_size=2, max_episode_steps=3)
     with pytest.raises(ValueError, match="batch size"):

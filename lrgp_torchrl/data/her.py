@@ -399,6 +399,13 @@ class HindsightExperienceReplay:
         self.lengths = lengths.clone()
         self.generator.set_state(state_dict["generator"])
 
+    def drop_pending(self) -> None:
+        """Forget the pending (unfinished) episodes, keeping the generator: for envs that restart
+        their episodes, e.g. a run resumed on an env whose state was not saved
+        (``GoalEnv.restores_episodes`` False)."""
+        self._episodes, self._keys, self._empty_td = None, None, None
+        self.lengths = torch.zeros_like(self.lengths)
+
 
 class HERTransform(WriteSideTransform):
     """HER as a write-side replay-buffer transform (docs/design.md: "ReplayBuffers with HER").

@@ -218,13 +218,16 @@ class FlatLearner(_Learner):
 
     def load_state_dict(self, state: dict):
         self.load_policy_state(state)
-        load_buffer_state_dict(self.low_buffer, state["low_buffer"])
+        load_buffer_state_dict(self.low_buffer, state["low_buffer"])  # HERTransform's state with it
         # an env that cannot restore its episodes in progress (a wrapped gymnasium env) continues
         # from the fresh reset the collector made when it was built: HER's pending steps of the old
         # episodes and the old carrier are dropped
         restores = self.env.restores_episodes
-        if self.her is not None and restores:
-            self.her.load_state_dict(state["her"])
+        if self.her is not None:
+            if restores:
+                self.her.load_state_dict(state["her"])
+            else:
+                self.her.drop_pending()
         self._env_steps = state["env_steps"]
         self.env.load_env_state(state["env"])
         self.eval_env.load_env_state(state["eval_env"])
