@@ -529,15 +529,15 @@ class HierarchicalCollector(BaseCollector):
 
     def load_state_dict(self, state_dict: OrderedDict) -> None:
         """Restore :meth:`state_dict`. On an env that cannot restore its episodes in progress
-        (``env.restores_episodes`` False: a wrapped gymnasium env) only the counters and the
-        generator are restored, and collection starts fresh episodes (HER's pending steps of the
-        old ones are dropped, as they would be continued by different env states)."""
+        (``env.restores_episodes`` False: a wrapped gymnasium env) the episodes in progress are
+        not restored and collection starts fresh ones (HER's pending steps of the old ones are
+        dropped, as they would be continued by different env states), as the flat learner does."""
         self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
         self.generator.set_state(state_dict["generator"])
-        if not getattr(self.env, "restores_episodes", True):
+        restores = getattr(self.env, "restores_episodes", True)
+        if not restores:
             self._td = None  # the next iteration resets every env
-            return
-        if "s" in state_dict:
+        elif "s" in state_dict:
             if self._td is None:
                 self._init_state()
             self.state.load_state_dict(state_dict["s"])
@@ -546,6 +546,8 @@ class HierarchicalCollector(BaseCollector):
         self.env.load_env_state(state_dict["env"])
         if self.her is not None and "her" in state_dict:
             self.her.load_state_dict(state_dict["her"])
+            if not restores:
+                self.her.drop_pending()
 
     def shutdown(self, timeout: float | None = None, close_env: bool = True, raise_on_error: bool = True) -> None:
         if close_env and not self.env.is_closed:

@@ -44,6 +44,8 @@ from torch import nn
 from torchrl.modules import TanhNormal
 from torchrl.objectives import DQNLoss, SACLoss
 
+from .networks import GoalConditionedMLP
+
 _log = logging.getLogger(__name__)
 
 
@@ -56,7 +58,6 @@ def safe_tanh(u: torch.Tensor) -> torch.Tensor:
     lim = 1.0 - torch.finfo(u.dtype).resolution
     return u.tanh().clamp(-lim, lim)
 
-from .networks import GoalConditionedMLP
 
 __all__ = ["fused_update", "unsupported_reason", "FusedDDQN", "FusedSAC"]
 
