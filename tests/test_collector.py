@@ -562,7 +562,7 @@ def test_resume_on_a_wrapped_gymnasium_env_starts_fresh_episodes():
     import numpy as np
     from gymnasium import spaces
 
-    from lrgp_torchrl.data import HindsightExperienceReplay
+    from lrgp_torchrl.data import HERTransform
     from lrgp_torchrl.envs.gym_adapter import make_gym_goal_env
 
     class Drift(gymnasium.Env):
@@ -594,19 +594,56 @@ def test_resume_on_a_wrapped_gymnasium_env_starts_fresh_episodes():
     def make(seed):
         env = make_gym_goal_env("DriftGoal-v0", batch_size=(2,), seed=seed)
         assert env.restores_episodes is False
-        her = HindsightExperienceReplay(env.goal_achieved, 2, env.max_episode_steps)
+        low_buffer = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=8,
+                                  transform=HERTransform(env.goal_achieved, 2, env.max_episode_steps))
         return HierarchicalCollector(env, ScriptedHigh(lambda o, g: g), Still(), ConstReach(True), None,
-                                     low_horizon=3, high_horizon=2, low_buffer=rb(), high_buffer=high_rb(),
-                                     her=her, seed=0)
+                                     low_horizon=3, high_horizon=2, low_buffer=low_buffer, high_buffer=high_rb(),
+                                     seed=0)
 
     c = make(0)
     c._init_state()
     for _ in range(4):  # 4 of an episode's 6 steps
         c._tick()
-    assert c.her.state_dict()  # steps are pending
-    state = c.state_dict()
+    assert int(c.her.lengths.sum()) == 8  # 4 steps of 2 envs are pending
+    state, low_state = c.state_dict(), c.low_buffer.state_dict()
     c2 = make(0)
+    c2.low_buffer.load_state_dict(low_state)  # the buffer first: its HERTransform holds HER's pending steps
+    assert int(c2.her.lengths.sum()) == 8
     c2.load_state_dict(state)
+    assert int(c2.her.lengths.sum()) == 0  # dropped: the env restarts its episodes
     assert c2.episodes == c.episodes and c2.env_steps == c.env_steps
     episodes = [next(iter(c2)) for _ in range(3)]  # before the fix: HER's episode overran 6 steps
     assert sum(e.shape[0] for e in episodes) >= 3
+
+
+def test_low_level_her_comes_from_the_low_buffer():
+    """A low buffer that carries a HERTransform makes the collector relabel the low level's finished
+    episodes (originals + hindsight copies, all written); without one, steps are written as they are;
+    a transform built for another number of envs is refused."""
+    from lrgp_torchrl.data import HERTransform
+
+    env = make_env("minigrid_empty", batch_size=(2,), size=5, seed=0)
+    reach_goal = ScriptedHigh(lambda obs, g: g)
+    plain = collector(env, reach_goal, ConstReach(True))
+    assert plain.her is None
+    stats = next(iter(plain))
+    n_steps = int(stats["steps"].sum())
+    assert len(plain.low_buffer) == plain.env_steps and "relabelled" not in plain.low_buffer[:].keys()
+
+    env = make_env("minigrid_empty", batch_size=(2,), size=5, seed=0)
+    low_buffer = ReplayBuffer(storage=LazyTensorStorage(10_000), batch_size=8,
+                              transform=HERTransform(env.goal_achieved, 2, env.max_episode_steps))
+    c = HierarchicalCollector(env, reach_goal, OracleLow(env), ConstReach(True), None, low_horizon=4,
+                              high_horizon=5, low_buffer=low_buffer, high_buffer=high_rb(), seed=0)
+    assert c.her is low_buffer.transform[0].her
+    stats = next(iter(c))
+    assert int(stats["steps"].sum()) == n_steps  # the same episodes
+    data = low_buffer[:]
+    # the finished episodes' steps, each once as itself and once relabelled (n_relabel 1)
+    done_steps = int(stats["steps"].sum())
+    assert data["relabelled"].sum() == (~data["relabelled"]).sum() == done_steps
+
+    with pytest.raises(ValueError, match="HERTransform is built for batch_size"):
+        HierarchicalCollector(make_env("minigrid_empty", batch_size=(3,), size=5, seed=0), reach_goal,
+                              OracleLow(env), ConstReach(True), None, low_horizon=4, high_horizon=5,
+                              low_buffer=low_buffer, high_buffer=high_rb(), seed=0)

@@ -12,7 +12,7 @@ import torch
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from lrgp_torchrl.collectors import HierarchicalCollector
-from lrgp_torchrl.data import HighLevelTransitionsTransform, HindsightExperienceReplay
+from lrgp_torchrl.data import HERTransform, HighLevelTransitionsTransform
 from lrgp_torchrl.envs.minigrid import SimpleMiniGridEnv
 
 SIZE = 9
@@ -85,12 +85,12 @@ def _collect(episodes, run_limit):
     """Play every env's scripted episodes; return the episode statistics and buffer contents."""
     env = ScriptedResetEnv(episodes)
     B = len(episodes)
-    low_buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=8)
+    low_buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=8,
+                              transform=HERTransform(env.goal_achieved, B, env.max_episode_steps, strategy="final"))
     high_buffer = ReplayBuffer(storage=LazyTensorStorage(100_000), batch_size=8,
                                transform=HighLevelTransitionsTransform())
-    her = HindsightExperienceReplay(env.goal_achieved, B, env.max_episode_steps, strategy="final")
     c = HierarchicalCollector(env, MidpointHigh(), HashLow(), ManhattanReach(), low_horizon=3, high_horizon=4,
-                              run_limit=run_limit, low_buffer=low_buffer, high_buffer=high_buffer, her=her, seed=0)
+                              run_limit=run_limit, low_buffer=low_buffer, high_buffer=high_buffer, seed=0)
     stats = []
     for batch in c:
         stats.append(batch)

@@ -332,6 +332,26 @@ def test_transform_in_replay_buffer_and_checkpoint():
     check_rewards(sample)
 
 
+def test_transform_writes_her_output_as_it_is():
+    """What the transform's own HindsightExperienceReplay returns (it carries "relabelled") is
+    written unchanged, not assembled again: the hierarchical collector adds its ticks to
+    ``transform.her`` and extends the buffer with the finished episodes."""
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    t = HERTransform(all_equal, batch_size=(2,), max_episode_steps=5, generator=torch.Generator().manual_seed(0))
+    rb = ReplayBuffer(storage=LazyTensorStorage(200), transform=t)
+    written = []
+    for s in stream(ENV_LENGTHS):
+        out = t.her.add(s)
+        if out.batch_size[0]:
+            rb.extend(out)
+            written.append(out)
+    assert len(written) > 1 and int(t.her.lengths.sum()) == 0  # nothing left pending in the transform
+    expected = torch.cat(written)
+    assert len(rb) == expected.shape[0] == 2 * sum(CODES.values())
+    assert (rb[:].select(*expected.keys(True, True)) == expected).all()
+
+
 def test_collector_end_to_end():
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, ReplayBuffer

@@ -31,3 +31,26 @@ def test_readme_python_example_runs():
     # every env wrote at least one finished episode (originals + relabelled copies)
     assert len(scope["rb"]) >= 2 * 16
     assert bool(scope["rb"][:]["relabelled"].any())
+
+
+def test_the_design_docs_module_map_matches_the_package():
+    """docs/design.md's "Which module owns which idea" names every public module of the package
+    (not ``__init__`` or ``_private`` ones), and every module it names exists."""
+    design = (ROOT / "docs" / "design.md").read_text()
+    table = design.split("## Which module owns which idea", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    named = set()
+    for row in rows:
+        cell = row.split("|")[1]
+        paths = re.findall(r"`([^`]+\.py)`", cell)
+        folder = ""
+        for p in paths:  # "`training/metrics.py`, `run_files.py`": later names share the first one's folder
+            if "/" in p:
+                folder = p.rsplit("/", 1)[0] + "/"
+                named.add(p if p.startswith("lrgp_torchrl/") else "lrgp_torchrl/" + p)
+            else:
+                named.add("lrgp_torchrl/" + folder + p)
+    package = {str(p.relative_to(ROOT)) for p in (ROOT / "lrgp_torchrl").rglob("*.py")
+               if not p.name.startswith("_")}
+    assert sorted(package - named) == [], "modules missing from docs/design.md's map"
+    assert sorted(named - package) == [], "docs/design.md's map names modules that do not exist"

@@ -63,6 +63,11 @@ def _train(run_dir: Path, *overrides: str) -> subprocess.Popen:
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+#: the tests that read the `runs` fixture, kept on one pytest-xdist worker (the README runs the suite with
+#: `-n auto --dist loadgroup`), so that its three training runs are made once
+RUNS_GROUP = pytest.mark.xdist_group("trained_runs")
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Three tiny training runs, trained at the same time: LRGP seeds 0 and 1, DDQN+HER seed 0."""
@@ -83,6 +88,7 @@ def _eval_rows(run_dir: Path) -> list[dict]:
 
 
 # --- evaluate.py ----------------------------------------------------------------------------------
+@RUNS_GROUP
 def test_evaluate_cli_prints_metrics_writes_json_and_gif(runs, tmp_path):
     out_json, gif = tmp_path / "m.json", tmp_path / "ep.gif"
     proc = subprocess.run([sys.executable, "evaluate.py", str(runs["lrgp0"]), "--episodes", "6", "--json",
@@ -110,6 +116,7 @@ def test_evaluate_cli_prints_metrics_writes_json_and_gif(runs, tmp_path):
         assert im.size == ((5 + 2) * 16, (5 + 2) * 16)
 
 
+@RUNS_GROUP
 def test_evaluate_is_deterministic_and_recording_changes_nothing(runs):
     m1, frames1, info = evaluate.evaluate_run(runs["lrgp0"], episodes=4, seed=3)
     m2, frames2, _ = evaluate.evaluate_run(runs["lrgp0"], episodes=4, seed=3, record=True)
@@ -120,6 +127,7 @@ def test_evaluate_is_deterministic_and_recording_changes_nothing(runs):
     assert all(f.dtype == np.uint8 and f.shape == frames2[0].shape for f in frames2)
 
 
+@RUNS_GROUP
 def test_evaluate_test_retry_override(runs, capsys):
     learner, cfg, _ = evaluate.load_learner(runs["lrgp0"], episodes=2, test_retry="penalised")
     assert cfg.lrgp.test_retry == "penalised" and learner.eval_collector.test_retry == "penalised"
@@ -132,6 +140,7 @@ def test_evaluate_test_retry_override(runs, capsys):
     assert "--test-retry always" in err and "not_allowed" in err and "config.yaml" not in err  # the option's fault
 
 
+@RUNS_GROUP
 def test_evaluate_flat_run(runs):
     metrics, frames, info = evaluate.evaluate_run(runs["flat"], episodes=4, record=True)
     assert info["algorithm"] == "ddqn_her"
@@ -142,6 +151,7 @@ def test_evaluate_flat_run(runs):
     assert json.dumps(m_plain, sort_keys=True) == json.dumps(metrics, sort_keys=True)
 
 
+@RUNS_GROUP
 def test_evaluate_stochastic_flag(runs, capsys):
     from lrgp_torchrl.training.loop import evaluate_flat
 
@@ -172,6 +182,7 @@ def test_evaluate_missing_run_dir_errors_cleanly(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+@RUNS_GROUP
 def test_evaluate_other_errors(runs, tmp_path, capsys):
     # an output file in a missing directory fails before any test episode runs
     assert evaluate.main([str(runs["lrgp0"]), "--gif", str(tmp_path / "no" / "x.gif")]) == 2
@@ -203,6 +214,7 @@ def _is_png(path: Path) -> bool:
     return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@RUNS_GROUP
 def test_aggregate_two_seeds(runs, tmp_path, capsys):
     md, png = tmp_path / "results.md", tmp_path / "curve.png"
     assert aggregate.main([str(runs["lrgp0"]), str(runs["lrgp1"]), "--out", str(md), "--plot", str(png)]) == 0

@@ -35,7 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import BaseCollector
 
 from ..choices import RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES
-from ..data.her import HindsightExperienceReplay
+from ..data.her import HERTransform
 from ..data.high_level import HighLevelTransitionsTransform, penalty_transitions
 from ..data.reachability import Reachability, run_reachable_pairs
 from ..data.visited_goals import VisitedGoals
@@ -107,14 +107,15 @@ class HierarchicalCollector(BaseCollector):
         train: training mode (explore, write buffers and tables) or evaluation mode (deterministic
             policies, epsilon 0, no writes; a penalised proposal is retried with noise, see
             ``test_retry``; a run that ends where it started fails the episode).
-        low_buffer: replay buffer (``extend``) of the low transitions, or None.
+        low_buffer: replay buffer (``extend``) of the low transitions, or None. If it carries a
+            :class:`~lrgp_torchrl.data.HERTransform`, the low level learns with HER (thesis
+            Algorithm 4.1, line 16): each finished episode's transitions are written with their
+            hindsight copies; without one, low transitions are written as they are, every step.
         high_buffer: replay buffer of the high transitions, or None: it must carry a
             :class:`~lrgp_torchrl.data.HighLevelTransitionsTransform` (the expansion of Section
             4.3.2 and its estimator live there), which the collector extends with each finished
             episode's run endpoints (padded ``[E, L]`` with a ``"mask"``) and with the penalty
             transitions; a transform without ``goal_to_action`` gets ``high.goal_to_action``.
-        her: a :class:`~lrgp_torchrl.data.HindsightExperienceReplay` over the B envs, or None
-            (low transitions are then written as they are, every step).
         penalty: reward of penalised proposals; default ``-(Hh + 1)`` (thesis).
         test_retry: evaluation only: which penalised proposals make the next one noisy (Section
             4.3.4: "a new one is drawn using some noise to avoid repetition"): ``"not_allowed"``
@@ -149,7 +150,6 @@ class HierarchicalCollector(BaseCollector):
         train: bool = True,
         low_buffer=None,
         high_buffer=None,
-        her: HindsightExperienceReplay | None = None,
         penalty: float | None = None,
         test_retry: str = "not_allowed",
         retry_noise: str = "uniform",
@@ -177,7 +177,17 @@ class HierarchicalCollector(BaseCollector):
         self.reachability, self.visited_goals = reachability, visited_goals
         self.low_horizon, self.high_horizon, self.run_limit = low_horizon, high_horizon, run_limit
         self.train = train
-        self.low_buffer, self.high_buffer, self.her = low_buffer, high_buffer, her
+        self.low_buffer, self.high_buffer = low_buffer, high_buffer
+        her = _find_transform(low_buffer, HERTransform) if low_buffer is not None else None
+        if her is not None and tuple(her.her.batch_size) != (env.batch_size[0],):
+            raise ValueError(f"the low buffer's HERTransform is built for batch_size {tuple(her.her.batch_size)}; "
+                             f"the env has {tuple(env.batch_size)}")
+        #: HER of the low level: the low buffer's HERTransform's episode assembler, or None. The
+        #: collector adds each tick's steps to it and extends the buffer with the finished episodes
+        #: it returns (which the transform then writes as they are), rather than extending the
+        #: buffer every tick: a tick says which envs acted (an episode may end on a proposal, with
+        #: no action), and a ReplayBuffer.extend per tick would land on the B = 1 hot path
+        self.her = None if her is None else her.her
         if high_buffer is not None:
             expansion = _find_transform(high_buffer, HighLevelTransitionsTransform)
             if expansion is None:
@@ -455,7 +465,7 @@ class HierarchicalCollector(BaseCollector):
         else:
             out = low_step[acting]
         if out.batch_size[0]:
-            self.low_buffer.extend(out)
+            self.low_buffer.extend(out)  # HERTransform writes HER's output (it has "relabelled") as it is
 
     def _expand_high(self, ended):
         if self.high_buffer is None:
@@ -517,21 +527,21 @@ class HierarchicalCollector(BaseCollector):
     def state_dict(self) -> OrderedDict:
         """Everything needed to continue collecting exactly where it stopped: counters, the
         collector's generator, the envs' state and RNG, the episodes in progress (goal stacks,
-        runs, endpoints) and HER's pending episodes."""
+        runs, endpoints). HER's pending episodes are in the low buffer's state (its HERTransform)."""
         out = OrderedDict(episodes=self.episodes, env_steps=self.env_steps, generator=self.generator.get_state(),
                           env=self.env.env_state())
         if self._td is not None:
             out.update(s=self.state.state_dict(), stack=self.stack.state_dict(),
                        td=self._td.to_dict())
-        if self.her is not None:
-            out["her"] = self.her.state_dict()
+        # HER's pending episodes are the low buffer's HERTransform's state: in the buffer's state_dict
         return out
 
     def load_state_dict(self, state_dict: OrderedDict) -> None:
         """Restore :meth:`state_dict`. On an env that cannot restore its episodes in progress
         (``env.restores_episodes`` False: a wrapped gymnasium env) the episodes in progress are
         not restored and collection starts fresh ones (HER's pending steps of the old ones are
-        dropped, as they would be continued by different env states), as the flat learner does."""
+        dropped, as they would be continued by different env states), as the flat learner does:
+        load the low buffer's state first."""
         self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
         self.generator.set_state(state_dict["generator"])
         restores = getattr(self.env, "restores_episodes", True)
@@ -544,8 +554,9 @@ class HierarchicalCollector(BaseCollector):
             self.stack.load_state_dict(state_dict["stack"])
             self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
         self.env.load_env_state(state_dict["env"])
-        if self.her is not None and "her" in state_dict:
-            self.her.load_state_dict(state_dict["her"])
+        if self.her is not None:
+            if "her" in state_dict:  # a checkpoint from before HER's state moved to the low buffer's
+                self.her.load_state_dict(state_dict["her"])
             if not restores:
                 self.her.drop_pending()
 

@@ -427,6 +427,9 @@ class HERTransform(WriteSideTransform):
     exists). Sampling is untouched (``forward`` is the identity). Pending episodes are in this
     module's ``state_dict`` (extra state), hence in ``ReplayBuffer.state_dict()``/``dumps``.
     Extra collector entries (``("collector", "traj_ids")``, ...) are carried along unchanged.
+    Data that already has a ``"relabelled"`` entry (what :attr:`her` returns) is written as it is:
+    :class:`~lrgp_torchrl.collectors.HierarchicalCollector` finds this transform on its low buffer,
+    adds each tick to :attr:`her` and extends the buffer with the finished episodes.
     """
 
     def __init__(self, goal_achieved: GoalAchieved, batch_size, max_episode_steps: int,
@@ -445,6 +448,11 @@ class HERTransform(WriteSideTransform):
         return out
 
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if "relabelled" in tensordict.keys():
+            # HER's own output (originals + hindsight copies of finished episodes): written as it
+            # is. The hierarchical collector adds its ticks to :attr:`her` itself (a tick says which
+            # envs acted) and extends the buffer with what comes back.
+            return tensordict
         return self.her.add(tensordict)
 
     def get_extra_state(self) -> dict:

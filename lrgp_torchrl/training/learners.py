@@ -59,17 +59,19 @@ class LRGPLearner(_Learner):
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
         self.high, self.proposer = builders.build_high_agent(cfg, self.env)
-        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device)
+        self.her = builders.build_her(cfg, self.env, seed + 1)
+        # HER on the low buffer (its write-side HERTransform, which the collector finds there)
+        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device,
+                                                transform=None if self.her is None else HERTransform.wrapping(self.her))
         self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
             lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action))
         self.reachability = builders.build_reachability(cfg, self.env)
         self.visited = builders.build_visited_goals(cfg, self.env)
-        self.her = builders.build_her(cfg, self.env, seed + 1)
         common = dict(low_horizon=lrgp.low_horizon, high_horizon=lrgp.high_horizon, run_limit=lrgp.run_limit,
                       penalty=lrgp.penalty)
         self.collector = HierarchicalCollector(
             self.env, self.proposer, self.low, self.reachability, self.visited, train=True,
-            low_buffer=self.low_buffer, high_buffer=self.high_buffer, her=self.her, seed=seed + 2, **common)
+            low_buffer=self.low_buffer, high_buffer=self.high_buffer, seed=seed + 2, **common)
         self.eval_collector = HierarchicalCollector(
             self.eval_env, self.proposer, self.low, self.reachability, self.visited, train=False,
             reset_finished=False, seed=seed + 3, test_retry=lrgp.test_retry,
@@ -128,9 +130,14 @@ class LRGPLearner(_Learner):
 
     def load_state_dict(self, state: dict):
         self.load_policy_state(state)
-        load_buffer_state_dict(self.low_buffer, state["low_buffer"])
+        low_buffer = state["low_buffer"]
+        if self.her is not None and "her" in state["collector"]:
+            # a checkpoint from before HER's state moved onto the low buffer (its HERTransform): the
+            # buffer's state has no transform state, the collector's "her" entry has HER's
+            low_buffer = {**low_buffer, "_transforms": self.low_buffer.transform.state_dict()}
+        load_buffer_state_dict(self.low_buffer, low_buffer)  # HER's pending episodes with it
         load_buffer_state_dict(self.high_buffer, state["high_buffer"])
-        self.collector.load_state_dict(state["collector"])
+        self.collector.load_state_dict(state["collector"])  # after the buffers (it may drop HER's pending steps)
         self.eval_collector.load_state_dict(state["eval_collector"])
 
 
@@ -200,12 +207,11 @@ class FlatLearner(_Learner):
         return evaluate_flat(self.eval_env, self.low)
 
     def state_dict(self) -> dict:
-        """Everything to continue exactly where it stopped: the agent, buffer, HER's pending
-        episodes, both envs' state and RNG, and the stock collector's counters and its carrier
+        """Everything to continue exactly where it stopped: the agent, the buffer (with HER's
+        pending episodes, its HERTransform's state), both envs' state and RNG, and the stock collector's counters and its carrier
         (the observations the next step acts on: the collector has already reset the envs whose
         episode ended, so the env state alone does not say what the policy sees next)."""
         return {"low": self.low.state_dict(), "low_buffer": buffer_state_dict(self.low_buffer),
-                "her": self.her.state_dict() if self.her is not None else None,
                 "env_steps": self._env_steps, "env": self.env.env_state(),
                 "eval_env": self.eval_env.env_state(),
                 "collector": {k: v for k, v in self.collector.state_dict().items()
@@ -224,9 +230,9 @@ class FlatLearner(_Learner):
         # episodes and the old carrier are dropped
         restores = self.env.restores_episodes
         if self.her is not None:
-            if restores:
+            if restores and state.get("her") is not None:  # checkpoints before HER's state was the buffer's only
                 self.her.load_state_dict(state["her"])
-            else:
+            if not restores:
                 self.her.drop_pending()
         self._env_steps = state["env_steps"]
         self.env.load_env_state(state["env"])
