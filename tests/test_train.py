@@ -279,6 +279,42 @@ def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
     assert eps == pytest.approx(cfg.exploration.end, abs=1e-4)
 
 
+def test_an_lrgp_checkpoint_from_before_her_moved_to_the_low_buffer_loads():
+    """Checkpoints written before HER's pending episodes became the low buffer's state (its
+    HERTransform) held them in the collector's "her" entry, with a buffer state without transform
+    state: such a checkpoint still loads, and HER continues from its pending episodes."""
+    import copy
+
+    from hydra import compose, initialize_config_dir
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.training.learners import LRGPLearner
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[*GRID, *SMALL, "train.num_envs=2", "agent.low.compile=false",
+                                           "agent.high.compile=false"])
+    validate_all(cfg)
+    a = LRGPLearner(cfg, 0)
+    a.set_episode(0)  # epsilon 1: the empty reachability table answers "reachable" at random
+    a.collector._init_state()
+    for _ in range(3):
+        a.collector._tick()
+    assert int(a.her.lengths.sum()) > 0  # steps are pending
+    new = a.state_dict()
+    assert "her" not in new["collector"]
+    old = copy.deepcopy(new)
+    old["collector"]["her"] = a.her.state_dict()
+    old["low_buffer"]["_transforms"] = ReplayBuffer(storage=LazyTensorStorage(1)).state_dict()["_transforms"]
+    for state in (new, old):
+        b = LRGPLearner(cfg, 0)
+        b.load_state_dict(state)
+        assert b.her.lengths.tolist() == a.her.lengths.tolist()
+        assert torch.equal(b.her._episodes, a.her._episodes)
+        assert torch.equal(b.her.generator.get_state(), a.her.generator.get_state())
+
+
 # --- bad configs fail fast --------------------------------------------------------------------
 #: what needs the program itself (Hydra's schema errors, the message path, the run dir clean-up);
 #: every key's bad value is checked in-process in tests/test_config.py
