@@ -144,3 +144,16 @@ for name in pendulum_lrgp_s0 pendulum_lrgp_direct_s1; do
       > "$OUT/$name.resume.log" 2>&1 && echo "resumed $name" || echo "FAILED resume of $name (see $OUT/$name.resume.log)"
   fi
 done
+# and the PointMaze UMaze runs resumed from episode 192 to 320, two at a time (docs/results.md, "UMaze
+# to 320 episodes"; a resume on a gymnasium env starts fresh episodes)
+resume_pointmaze() {
+  name=$1
+  if [ -f "$OUT/$name/summary.json" ] && grep -q '"episodes": 192' "$OUT/$name/summary.json"; then
+    python train.py resume="$OUT/$name" train.episodes=320 threads=1 train.progress=lines \
+      > "$OUT/$name.resume.log" 2>&1 && echo "resumed $name" || echo "FAILED resume of $name (see $OUT/$name.resume.log)"
+  fi
+}
+export -f resume_pointmaze
+for s in 0 1 2; do echo "pointmaze_lrgp_s$s"; echo "pointmaze_sacher_s$s"; done | \
+  { if [ -n "${ONLY:-}" ]; then grep -E -- "^[^ ]*(${ONLY})" || true; else cat; fi; } | \
+  xargs -r -P "${JOBS:-2}" -L 1 bash -c 'resume_pointmaze "$@"' _

@@ -33,6 +33,7 @@ from typing import Callable, Iterator, NamedTuple, Protocol
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import BaseCollector
+from torchrl.data import ReplayBuffer
 
 from ..choices import RETRY_NOISE, RUN_LIMITS, TEST_RETRY_RULES
 from ..data.her import HERTransform
@@ -148,8 +149,8 @@ class HierarchicalCollector(BaseCollector):
         high_horizon: int,
         run_limit: str = "actions",
         train: bool = True,
-        low_buffer=None,
-        high_buffer=None,
+        low_buffer: ReplayBuffer | None = None,
+        high_buffer: ReplayBuffer | None = None,
         penalty: float | None = None,
         test_retry: str = "not_allowed",
         retry_noise: str = "uniform",

@@ -1,7 +1,7 @@
 algorithm: sac_her
 seed: 0
 device: cpu
-resume: null
+resume: /tmp/runs/pm320_sh_s0
 threads: 1
 env:
   name: pointmaze
@@ -84,7 +84,7 @@ exploration:
   - - 2000
     - 0.1
 train:
-  episodes: 192
+  episodes: 320
   num_envs: 16
   checkpoint_every: 1000
   checkpoint_minutes: 2.0
