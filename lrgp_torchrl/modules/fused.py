@@ -453,6 +453,8 @@ def unsupported_reason(loss) -> str | None:
         if mlp is None or not _plain_relu_mlp(mlp):
             return "a value network that is not one plain ReLU GoalConditionedMLP"
         return None
+    # SACLoss says which version it is (v1: with a state-value network) only in its private
+    # _version (torchrl 0.15 has no public attribute for it)
     if loss._version != 2:
         return "SACLoss v1 (a value network; needs v2)"
     if loss.skip_done_states:
