@@ -31,6 +31,7 @@ jobs() {
   echo "pendulum_lrgp_direct_s2 env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
   echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
+  echo "pendulum_sacher_s2 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # Bellman estimation with a learned high-level alpha (thesis Figure 5.5 without the entropy confound)
