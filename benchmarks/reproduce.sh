@@ -49,6 +49,8 @@ jobs() {
   medium="env.kwargs.maze=Medium env.high_horizon=24 env.low_updates_per_episode=300 env.high_updates_per_episode=60 train.episodes=160 eval.every=32"
   echo "pointmaze_medium_lrgp_s0 env=pointmaze $medium seed=0"
   echo "pointmaze_medium_sacher_s0 algo=sac_her env=pointmaze $medium seed=0"
+  echo "pointmaze_medium_lrgp_s1 env=pointmaze $medium seed=1"
+  echo "pointmaze_medium_sacher_s1 algo=sac_her env=pointmaze $medium seed=1"
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
   # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*) now give
   # different numbers; `git checkout d357e79` reproduces them.
