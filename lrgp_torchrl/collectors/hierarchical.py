@@ -110,7 +110,7 @@ class HierarchicalCollector(BaseCollector):
             ``test_retry``; a run that ends where it started fails the episode).
         low_buffer: replay buffer (``extend``) of the low transitions, or None. If it carries a
             :class:`~lrgp_torchrl.data.HERTransform`, the low level learns with HER (thesis
-            Algorithm 4.1, line 16): each finished episode's transitions are written with their
+            Section 4.3.1, the "future" strategy by default): each finished episode's transitions are written with their
             hindsight copies; without one, low transitions are written as they are, every step.
         high_buffer: replay buffer of the high transitions, or None: it must carry a
             :class:`~lrgp_torchrl.data.HighLevelTransitionsTransform` (the expansion of Section

@@ -208,9 +208,10 @@ class FlatLearner(_Learner):
 
     def state_dict(self) -> dict:
         """Everything to continue exactly where it stopped: the agent, the buffer (with HER's
-        pending episodes, its HERTransform's state), both envs' state and RNG, and the stock collector's counters and its carrier
-        (the observations the next step acts on: the collector has already reset the envs whose
-        episode ended, so the env state alone does not say what the policy sees next)."""
+        pending episodes, its HERTransform's state), both envs' state and RNG, and the stock
+        collector's counters and its carrier (the observations the next step acts on: the
+        collector has already reset the envs whose episode ended, so the env state alone does not
+        say what the policy sees next)."""
         return {"low": self.low.state_dict(), "low_buffer": buffer_state_dict(self.low_buffer),
                 "env_steps": self._env_steps, "env": self.env.env_state(),
                 "eval_env": self.eval_env.env_state(),
