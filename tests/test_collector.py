@@ -640,8 +640,7 @@ def test_low_level_her_comes_from_the_low_buffer():
     assert int(stats["steps"].sum()) == n_steps  # the same episodes
     data = low_buffer[:]
     # the finished episodes' steps, each once as itself and once relabelled (n_relabel 1)
-    done_steps = int(stats["steps"].sum())
-    assert data["relabelled"].sum() == (~data["relabelled"]).sum() == done_steps
+    assert data["relabelled"].sum() == (~data["relabelled"]).sum() == n_steps
 
     with pytest.raises(ValueError, match="HERTransform is built for batch_size"):
         HierarchicalCollector(make_env("minigrid_empty", batch_size=(3,), size=5, seed=0), reach_goal,

@@ -179,7 +179,7 @@ class HierarchicalCollector(BaseCollector):
         self.low_horizon, self.high_horizon, self.run_limit = low_horizon, high_horizon, run_limit
         self.train = train
         self.low_buffer, self.high_buffer = low_buffer, high_buffer
-        her = _find_transform(low_buffer, HERTransform) if low_buffer is not None else None
+        her = _find_transform(low_buffer, HERTransform)
         if her is not None and tuple(her.her.batch_size) != (env.batch_size[0],):
             raise ValueError(f"the low buffer's HERTransform is built for batch_size {tuple(her.her.batch_size)}; "
                              f"the env has {tuple(env.batch_size)}")

@@ -12,7 +12,7 @@ from ..modules.exploration import EpsilonSchedule
 from ..modules.proposer import make_high_agent
 
 __all__ = ["build_env", "build_low_agent", "build_high_agent", "build_buffer", "build_schedule",
-           "build_reachability", "build_visited_goals", "build_her"]
+           "build_reachability", "build_visited_goals", "build_her", "build_low_buffer"]
 
 
 def env_kwargs(cfg) -> dict:
@@ -65,6 +65,16 @@ def build_buffer(acfg, device, transform=None) -> ReplayBuffer:
     write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`)."""
     return ReplayBuffer(storage=LazyTensorStorage(int(acfg.buffer_size), device=device),
                         sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform)
+
+
+def build_low_buffer(cfg, her) -> ReplayBuffer:
+    """The low level's buffer; with HER (``her``, a :class:`~lrgp_torchrl.data.HindsightExperienceReplay`
+    or None) on its write side, a :class:`~lrgp_torchrl.data.HERTransform` around it: the steps of
+    unfinished episodes wait there, finished ones are written with their relabelled copies (the
+    hierarchical collector finds the transform on the buffer)."""
+    from ..data.her import HERTransform
+
+    return build_buffer(cfg.agent.low, cfg.device, transform=None if her is None else HERTransform.wrapping(her))
 
 
 def build_schedule(cfg) -> EpsilonSchedule:

@@ -11,7 +11,6 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
-from ..data.her import HERTransform
 from ..data.high_level import HighLevelTransitionsTransform
 from . import builders
 from .checkpoint import buffer_state_dict, load_buffer_state_dict
@@ -60,9 +59,7 @@ class LRGPLearner(_Learner):
         self.low = builders.build_low_agent(cfg, self.env)
         self.high, self.proposer = builders.build_high_agent(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
-        # HER on the low buffer (its write-side HERTransform, which the collector finds there)
-        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device,
-                                                transform=None if self.her is None else HERTransform.wrapping(self.her))
+        self.low_buffer = builders.build_low_buffer(cfg, self.her)  # HER on it: the collector finds it there
         self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
             lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action))
         self.reachability = builders.build_reachability(cfg, self.env)
@@ -172,10 +169,7 @@ class FlatLearner(_Learner):
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
-        # with HER, the buffer relabels what it is given (write-side HERTransform: the steps of
-        # unfinished episodes wait in it, the finished ones are written with their relabelled copies)
-        self.low_buffer = builders.build_buffer(cfg.agent.low, cfg.device,
-                                                transform=None if self.her is None else HERTransform.wrapping(self.her))
+        self.low_buffer = builders.build_low_buffer(cfg, self.her)  # with HER, it relabels what it is given
         B = self.env.batch_size[0]
         # the policy is a plain goal-conditioned actor: it needs no env transform (InitTracker, ...)
         self.collector = Collector(self.env, _ExplorationPolicy(self.low), frames_per_batch=B, total_frames=-1,
