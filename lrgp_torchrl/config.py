@@ -62,6 +62,8 @@ class EnvConfig:
     sac_fixed_alpha: bool = True
     #: LRGP's one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1)) in the high-level expansion (read by algo/lrgp)
     one_run_pairs: bool = True
+    #: LRGP's high-level expansion keeps only hindsight subgoals one run away (read by algo/lrgp)
+    next_run_subgoals: bool = False
     #: LRGP's test-time rule for proposals (lrgp.test_retry, read by algo/lrgp)
     test_retry: str = "not_allowed"
 
@@ -111,6 +113,9 @@ class LRGPConfig:
     estimator: str = "monte_carlo"
     #: add the one-run pairs (s_i, sgm(s_i+1), sgm(s_i+1), -1) of the thesis (original: off)
     one_run_pairs: bool = True
+    #: the expansion's hindsight subgoals: only the next run's end (k = i + 1; not the thesis, which
+    #: keeps every i < k < j), lrgp_torchrl.data.high_level
+    next_run_subgoals: bool = False
     reachability: str = "table"
     #: capacity of a continuous (tolerance) reachability table (thesis: 1e5)
     reachability_capacity: int = 100_000

@@ -75,20 +75,40 @@ def test_without_one_run_pairs():
     assert rows(td) == [(state(A), B, C, -2), (state(B), C, D, -2), (state(A), B, D, -3), (state(A), C, D, -3)]
 
 
-def brute_force(n, one_run_pairs):
-    triples = [(i, k, j) for i, k, j in itertools.product(range(n + 1), repeat=3) if i < k < j]
+def test_next_run_subgoals_keep_only_the_next_runs_end():
+    """Every hindsight subgoal is one run from the state it is proposed in: (A,B,C), (B,C,D), (A,B,D)
+    of the thesis's example, not (A,C,D), in the expansion's order; rewards unchanged."""
+    for estimator, expected_rewards in (("monte_carlo", [-2, -2, -3]), ("bellman", [-1, -1, -1])):
+        td = high_level_transitions(abcd_endpoints(), estimator, one_run_pairs=False, next_run_subgoals=True)
+        assert [(o, a, g) for o, a, g, _ in rows(td)] == [(state(A), B, C), (state(B), C, D), (state(A), B, D)]
+        assert [r for *_, r in rows(td)] == expected_rewards
+    with_pairs = high_level_transitions(abcd_endpoints(), one_run_pairs=True, next_run_subgoals=True)
+    assert [(a, g) for _, a, g, _ in rows(with_pairs)][:3] == [(B, B), (C, C), (D, D)]
+
+
+def brute_force(n, one_run_pairs, next_run_subgoals=False):
+    triples = [(i, k, j) for i, k, j in itertools.product(range(n + 1), repeat=3)
+               if i < k < j and (k == i + 1 or not next_run_subgoals)]
     return triples + ([(i, i + 1, i + 1) for i in range(n)] if one_run_pairs else [])
 
 
+@pytest.mark.parametrize("next_run_subgoals", [False, True])
 @pytest.mark.parametrize("one_run_pairs", [True, False])
-def test_counts_and_index_sets_match_brute_force(one_run_pairs):
+def test_counts_and_index_sets_match_brute_force(one_run_pairs, next_run_subgoals):
     for n in range(9):
         r = torch.arange(n + 1.0)
         ep = TensorDict({"observation": r.unsqueeze(-1), "achieved_goal": r.unsqueeze(-1)}, [n + 1])
-        td = high_level_transitions(ep, one_run_pairs=one_run_pairs)
+        td = high_level_transitions(ep, one_run_pairs=one_run_pairs, next_run_subgoals=next_run_subgoals)
         got = sorted(zip(*(td[k].squeeze(-1).long().tolist() for k in ("observation", "action", "desired_goal"))))
-        assert got == sorted(brute_force(n, one_run_pairs)), n
-        assert count_high_level_transitions(n, one_run_pairs) == len(got)
+        assert got == sorted(brute_force(n, one_run_pairs, next_run_subgoals)), n
+        assert count_high_level_transitions(n, one_run_pairs, next_run_subgoals) == len(got)
+        if n >= 1:  # the padded batch gives the same rows as one episode (cached tables per option)
+            padded = TensorDict({"observation": r.expand(2, -1).unsqueeze(-1), "achieved_goal": r.expand(2, -1).unsqueeze(-1)},
+                                [2, n + 1])
+            batched = batched_high_level_transitions(padded, torch.tensor([n, n - 1]), "monte_carlo", one_run_pairs,
+                                                     next_run_subgoals)
+            assert batched.batch_size[0] == len(got) + count_high_level_transitions(n - 1, one_run_pairs,
+                                                                                    next_run_subgoals)
     # thesis Figure 5.6: fewer than 4^2 transitions for 4 runs, more than 6^2 for 6
     assert count_high_level_transitions(4) < 16 < 36 < count_high_level_transitions(6)
 

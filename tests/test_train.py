@@ -279,6 +279,26 @@ def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
     assert eps == pytest.approx(cfg.exploration.end, abs=1e-4)
 
 
+def test_next_run_subgoals_reach_the_high_buffers_expansion():
+    """``env.next_run_subgoals`` (via ``lrgp.next_run_subgoals``) sets the expansion of the high
+    buffer the collector writes through; off by default."""
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.data import HighLevelTransitionsTransform
+    from lrgp_torchrl.training.learners import LRGPLearner
+
+    register_configs()
+    for extra, expected in (([], False), (["env.next_run_subgoals=true"], True)):
+        with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+            cfg = compose("config", overrides=[*GRID, *SMALL, *extra])
+        validate_all(cfg)
+        assert cfg.lrgp.next_run_subgoals is expected
+        learner = LRGPLearner(cfg, 0)
+        (expansion,) = [t for t in learner.high_buffer.transform if isinstance(t, HighLevelTransitionsTransform)]
+        assert expansion.next_run_subgoals is expected
+
+
 def test_an_lrgp_checkpoint_from_before_her_moved_to_the_low_buffer_loads():
     """Checkpoints written before HER's pending episodes became the low buffer's state (its
     HERTransform) held them in the collector's "her" entry, with a buffer state without transform

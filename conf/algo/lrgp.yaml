@@ -6,5 +6,6 @@ lrgp:
   high_horizon: ${env.high_horizon}    # Hh
   run_limit: ${env.run_limit}          # actions | forward
   one_run_pairs: ${env.one_run_pairs}  # thesis: true (grids); original: false
+  next_run_subgoals: ${env.next_run_subgoals}  # thesis: false (every hindsight subgoal i < k < j)
   visited_goals: ${env.visited_goals}  # Section 4.3.4
   test_retry: ${env.test_retry}        # not_allowed (thesis, author) | penalised | direct

@@ -9,6 +9,13 @@ run reached, not what was proposed):
   ``sgm(s_j)``;
 * and, with ``one_run_pairs`` (the thesis's Figure 4.1 example), every ``(i, i+1, i+1)``.
 
+With ``next_run_subgoals`` (not the thesis) only the triples with ``k = i + 1`` are kept: every
+hindsight subgoal is the end of the next run, one run from ``s_i``, as in HAC's hindsight action
+transitions. The thesis's triples also teach that proposing ``sgm(s_k)`` several runs away costs
+the same as proposing the next run's end (the recursion breaks it down); a test rule that pushes
+only a subgoal one run away (``test_retry="direct"``) cannot use such a proposal
+(docs/results.md, "PointMaze Medium").
+
 For the thesis's three runs A->B->C->D that is 7 transitions, in the thesis's order
 (A,B,B), (B,C,C), (C,D,D), (A,B,C), (B,C,D), (A,B,D), (A,C,D): rows are ordered by span ``j - i``,
 then ``i``, then ``k``.
@@ -56,23 +63,27 @@ __all__ = [
 
 
 
-def count_high_level_transitions(n_runs: int, one_run_pairs: bool = True) -> int:
+def count_high_level_transitions(n_runs: int, one_run_pairs: bool = True, next_run_subgoals: bool = False) -> int:
     """Number of high-level transitions an episode of ``n_runs`` runs yields (thesis Figure 5.6):
-    ``C(n + 1, 3)`` triples ``i < k < j``, plus ``n`` one-run pairs if ``one_run_pairs``."""
+    ``C(n + 1, 3)`` triples ``i < k < j`` (``C(n, 2)`` with ``next_run_subgoals``: ``k = i + 1``
+    only), plus ``n`` one-run pairs if ``one_run_pairs``."""
     try:
         n = operator.index(n_runs)
     except TypeError:
         raise TypeError(f"n_runs must be an integer, got {type(n_runs).__name__}") from None
     if n < 0:
         raise ValueError(f"n_runs must be >= 0, got {n}")
-    return math.comb(n + 1, 3) + (n if one_run_pairs else 0)
+    triples = math.comb(n, 2) if next_run_subgoals else math.comb(n + 1, 3)
+    return triples + (n if one_run_pairs else 0)
 
 
-def _build_index_table(n_endpoints: int, one_run_pairs: bool) -> torch.Tensor:
+def _build_index_table(n_endpoints: int, one_run_pairs: bool, next_run_subgoals: bool = False) -> torch.Tensor:
     """``[T, 3]`` long table of ``(i, k, j)`` for episodes of up to ``n_endpoints - 1`` runs,
-    ordered by span ``j - i``, then ``i``, then ``k``."""
+    ordered by span ``j - i``, then ``i``, then ``k``; ``next_run_subgoals`` keeps ``k = i + 1``."""
     ar = torch.arange(n_endpoints)
     triples = torch.combinations(ar, r=3)  # lexicographic (i, k, j), i < k < j
+    if next_run_subgoals:
+        triples = triples[triples[:, 1] == triples[:, 0] + 1]
     if one_run_pairs:
         i = ar[:-1]
         pairs = torch.stack([i, i + 1, i + 1], -1)
@@ -82,15 +93,16 @@ def _build_index_table(n_endpoints: int, one_run_pairs: bool) -> torch.Tensor:
     return triples[order].contiguous()
 
 
-_TABLES: dict = {}  # (L, one_run_pairs, device) -> index table
+_TABLES: dict = {}  # (L, one_run_pairs, next_run_subgoals, device) -> index table
 
 
-def _index_table(n_endpoints: int, one_run_pairs: bool, device: torch.device) -> torch.Tensor:
+def _index_table(n_endpoints: int, one_run_pairs: bool, device: torch.device,
+                 next_run_subgoals: bool = False) -> torch.Tensor:
     """The cached :func:`_build_index_table` on ``device``."""
-    key = (n_endpoints, bool(one_run_pairs), str(device))
+    key = (n_endpoints, bool(one_run_pairs), bool(next_run_subgoals), str(device))
     table = _TABLES.get(key)
     if table is None:
-        table = _TABLES[key] = _build_index_table(n_endpoints, bool(one_run_pairs)).to(device)
+        table = _TABLES[key] = _build_index_table(n_endpoints, bool(one_run_pairs), bool(next_run_subgoals)).to(device)
     return table
 
 
@@ -154,6 +166,7 @@ def batched_high_level_transitions(
     n_runs: torch.Tensor,
     estimator: str = "monte_carlo",
     one_run_pairs: bool = True,
+    next_run_subgoals: bool = False,
 ) -> TensorDict:
     """High-level transitions of many episodes at once (see the module docstring).
 
@@ -163,6 +176,7 @@ def batched_high_level_transitions(
         n_runs: ``[E]`` integer number of runs per episode, in ``0..L-1``.
         estimator: ``"monte_carlo"`` or ``"bellman"``.
         one_run_pairs: also emit ``(i, i+1, i+1)``.
+        next_run_subgoals: only the triples with ``k = i + 1`` (see the module docstring).
 
     Returns:
         A ``[M]`` TensorDict equal to the concatenation, episode by episode, of
@@ -179,7 +193,8 @@ def batched_high_level_transitions(
     # 15x15, L = 121: 0.29 M rows; docs/speed.md has the time saved). Sizes are rounded up to a power of two, so that about log2(L) + 1
     # tables are cached (one per size would be C(L + 1, 4) rows, 0.2 GB for L = 121)
     longest = int(n_runs.max()) if n_episodes else 0
-    table = _index_table(min(n_endpoints, 1 << longest.bit_length()), one_run_pairs, obs.device)  # [T, 3]
+    table = _index_table(min(n_endpoints, 1 << longest.bit_length()), one_run_pairs, obs.device,
+                         next_run_subgoals)  # [T, 3]
     valid = table[:, 2].unsqueeze(0) <= n_runs.unsqueeze(1)  # [E, T]
     e, t = valid.nonzero(as_tuple=True)  # episode-major, table order within an episode
     i, k, j = table[t].unbind(-1)
@@ -196,7 +211,8 @@ def batched_high_level_transitions(
 
 
 def high_level_transitions(
-    endpoints: TensorDictBase, estimator: str = "monte_carlo", one_run_pairs: bool = True
+    endpoints: TensorDictBase, estimator: str = "monte_carlo", one_run_pairs: bool = True,
+    next_run_subgoals: bool = False,
 ) -> TensorDict:
     """High-level transitions of one episode from its ``[n+1]`` run endpoints (``observation``
     ``[n+1, ds]``, ``achieved_goal`` ``[n+1, dg]``); see the module docstring. Pure function."""
@@ -204,7 +220,7 @@ def high_level_transitions(
     _endpoint_tensors(endpoints, 1)
     n = endpoints.batch_size[0] - 1
     n_runs = torch.tensor([n], dtype=torch.long, device=endpoints.get("observation").device)
-    return batched_high_level_transitions(endpoints.unsqueeze(0), n_runs, estimator, one_run_pairs)
+    return batched_high_level_transitions(endpoints.unsqueeze(0), n_runs, estimator, one_run_pairs, next_run_subgoals)
 
 
 def penalty_transitions(
@@ -274,16 +290,20 @@ class HighLevelTransitionsTransform(WriteSideTransform):
             author's code: ``False``).
         mask_key: the key of the valid-endpoint mask of a padded ``[E, L]`` batch.
         goal_to_action: maps goals ``[M, goal_dim]`` to the high agent's actions, or None.
+        next_run_subgoals: only the hindsight subgoals one run away (``k = i + 1``; see the module
+            docstring).
     """
 
     def __init__(self, estimator: str = "monte_carlo", one_run_pairs: bool = True, mask_key="mask",
-                 goal_to_action: Callable[[torch.Tensor], torch.Tensor] | None = None):
+                 goal_to_action: Callable[[torch.Tensor], torch.Tensor] | None = None,
+                 next_run_subgoals: bool = False):
         _check_estimator(estimator)
         if goal_to_action is not None and not callable(goal_to_action):
             raise TypeError(f"goal_to_action must be callable or None, got {type(goal_to_action).__name__}")
         super().__init__()
         self.estimator, self.one_run_pairs, self.mask_key = estimator, bool(one_run_pairs), mask_key
         self.goal_to_action = goal_to_action
+        self.next_run_subgoals = bool(next_run_subgoals)
 
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not isinstance(tensordict, TensorDictBase):
@@ -291,10 +311,10 @@ class HighLevelTransitionsTransform(WriteSideTransform):
         if "next" in tensordict.keys():
             out = tensordict  # complete transitions (penalties): written as they are
         elif tensordict.batch_dims == 1:
-            out = high_level_transitions(tensordict, self.estimator, self.one_run_pairs)
+            out = high_level_transitions(tensordict, self.estimator, self.one_run_pairs, self.next_run_subgoals)
         elif tensordict.batch_dims == 2:
             out = batched_high_level_transitions(tensordict, self._n_runs(tensordict), self.estimator,
-                                                 self.one_run_pairs)
+                                                 self.one_run_pairs, self.next_run_subgoals)
         else:
             raise ValueError("run endpoints must have batch size [n+1] (one episode) or [E, L] (a padded batch "
                              f"with a {self.mask_key!r} mask), got {tuple(tensordict.batch_size)}")

@@ -61,7 +61,8 @@ class LRGPLearner(_Learner):
         self.her = builders.build_her(cfg, self.env, seed + 1)
         self.low_buffer = builders.build_low_buffer(cfg, self.her)  # HER on it: the collector finds it there
         self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
-            lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action))
+            lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action,
+            next_run_subgoals=lrgp.next_run_subgoals))
         self.reachability = builders.build_reachability(cfg, self.env)
         self.visited = builders.build_visited_goals(cfg, self.env)
         common = dict(low_horizon=lrgp.low_horizon, high_horizon=lrgp.high_horizon, run_limit=lrgp.run_limit,
