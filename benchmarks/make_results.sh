@@ -64,6 +64,10 @@ agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
 agg "$R"/pointmaze_{lrgp,sacher}_s{0,1,2} "$R"/pointmaze_{lrgp,sacher}_olddefaults_s0 --group-by run \
     --out docs/results/pointmaze.md --plot docs/img/pointmaze.png \
     --title "PointMaze UMaze: LRGP (SAC/SAC) vs SAC+HER, 3 seeds, B=16"
+# PointMaze Medium (600 steps): LRGP with the thesis's expansion and with next_run_subgoals, SAC+HER
+agg "$R"/pointmaze_medium_{lrgp,lrgp_nextrun,sacher}_s{0,1,2} --group-by run \
+    --out docs/results/pointmaze_medium.md --plot docs/img/pointmaze_medium.png \
+    --title "PointMaze Medium: LRGP, LRGP with next_run_subgoals, SAC+HER; 3 seeds, B=16"
 # the thesis's preliminary studies (Section 5.2; lrgp_empty_s* is the SAC / Monte Carlo / Hl=4 row)
 agg "$R"/lrgp_empty_s{0,1,2} "$R"/high_{ddqn,td3,ddpg}_empty_s{0,1,2} --group-by agent.high.algorithm \
     --out docs/results/high_learners.md --plot docs/img/high_learners.png \

@@ -33,6 +33,7 @@ jobs() {
   echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
   echo "pendulum_sacher_s2 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
+  echo "pendulum_sac_s1 algo=sac env=pendulum train.episodes=512 eval.every=32 seed=1"
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # Bellman estimation with a learned high-level alpha (thesis Figure 5.5 without the entropy confound)
   echo "bellman_autoalpha_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 lrgp.estimator=bellman agent.high.fixed_alpha=false"
@@ -51,6 +52,16 @@ jobs() {
   echo "pointmaze_medium_sacher_s0 algo=sac_her env=pointmaze $medium seed=0"
   echo "pointmaze_medium_lrgp_s1 env=pointmaze $medium seed=1"
   echo "pointmaze_medium_sacher_s1 algo=sac_her env=pointmaze $medium seed=1"
+  echo "pointmaze_medium_lrgp_s2 env=pointmaze $medium seed=2"
+  echo "pointmaze_medium_sacher_s2 algo=sac_her env=pointmaze $medium seed=2"
+  # ... and with the expansion's hindsight subgoals one run away (the same config as env=pointmaze_medium)
+  for s in 0 1 2; do
+    echo "pointmaze_medium_lrgp_nextrun_s$s env=pointmaze $medium env.next_run_subgoals=true seed=$s"
+  done
+  # ... and with runs of 50 actions (Hl 50 x Hh 12, the same 600 steps), seeds 0 and 1
+  for s in 0 1; do
+    echo "pointmaze_medium_lrgp_hl50_s$s env=pointmaze $medium env.low_horizon=50 env.high_horizon=12 seed=$s"
+  done
   # --- the jobs below this line were measured before that fix. Those of LRGP with train.num_envs > 1
   # (all but the lrgp_fourrooms_b1_* runs and the flat baselines ddqn*, sac*, sacher*) now give
   # different numbers; `git checkout d357e79` reproduces them.

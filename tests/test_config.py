@@ -100,6 +100,18 @@ def test_good_configs_pass(overrides):
     validate_all(composed(*overrides))
 
 
+def test_pointmaze_medium_is_pointmaze_on_the_medium_maze():
+    """``env=pointmaze_medium`` takes env=pointmaze's settings (its one home) and changes only the
+    maze, the horizons and update counts scaled to 600 steps, and the expansion's hindsight subgoals."""
+    base, medium = composed("env=pointmaze"), composed("env=pointmaze_medium")
+    changed = {k: (base.env[k], medium.env[k]) for k in base.env if base.env[k] != medium.env[k]}
+    assert changed == {"kwargs": ({"maze": "UMaze"}, {"maze": "Medium"}), "episodes": (192, 160),
+                       "high_horizon": (12, 24), "low_updates_per_episode": (150, 300),
+                       "high_updates_per_episode": (30, 60), "next_run_subgoals": (False, True)}
+    assert medium.env.high_horizon * medium.env.low_horizon == 600  # PointMaze Medium's own limit
+    assert medium.agent.low.algorithm == "sac" and medium.lrgp.next_run_subgoals is True
+
+
 def test_a_bad_value_fails_before_torch_is_imported(tmp_path):
     """The program's config check runs before torch is imported: ``-X importtime`` lists every
     module imported, and torch is not among them."""
