@@ -33,7 +33,9 @@ jobs() {
   echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
   echo "pendulum_sacher_s2 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=2"
   echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
-  echo "pendulum_sac_s1 algo=sac env=pendulum train.episodes=512 eval.every=32 seed=1"
+  for s in 1 2; do
+    echo "pendulum_sac_s$s algo=sac env=pendulum train.episodes=512 eval.every=32 seed=$s"
+  done
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # Bellman estimation with a learned high-level alpha (thesis Figure 5.5 without the entropy confound)
   echo "bellman_autoalpha_empty_s0 env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=0 lrgp.estimator=bellman agent.high.fixed_alpha=false"

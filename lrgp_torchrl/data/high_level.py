@@ -13,8 +13,8 @@ With ``next_run_subgoals`` (not the thesis) only the triples with ``k = i + 1`` 
 hindsight subgoal is the end of the next run, one run from ``s_i``, as in HAC's hindsight action
 transitions. The thesis's triples also teach that proposing ``sgm(s_k)`` several runs away costs
 the same as proposing the next run's end (the recursion breaks it down); a test rule that pushes
-only a subgoal one run away (``test_retry="direct"``) cannot use such a proposal
-(docs/results.md, "PointMaze Medium").
+only a subgoal one run away (``test_retry="direct"``) cannot use such a proposal. Measured on
+PointMaze Medium (``env=pointmaze_medium``; docs/results.md, "PointMaze", "Medium").
 
 For the thesis's three runs A->B->C->D that is 7 transitions, in the thesis's order
 (A,B,B), (B,C,C), (C,D,D), (A,B,C), (B,C,D), (A,B,D), (A,C,D): rows are ordered by span ``j - i``,
