@@ -49,6 +49,10 @@ agg "$R"/lrgp_empty_b16_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0
     --out docs/results/empty15.md --plot docs/img/empty15.png \
     --reference "$REF/author-rerun-empty15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \
     --title "Simple MiniGrid Empty 15x15: LRGP vs DDQN vs DDQN+HER, 3 seeds each, B=16"
+# B = 16 against B = 64 on Empty (the grids' default B since 2026-12-18)
+agg "$R"/lrgp_empty_b{16,64}_s{0,1,2} --group-by train.num_envs \
+    --out docs/results/empty15_parallel.md --plot docs/img/empty15_parallel.png \
+    --title "Simple MiniGrid Empty 15x15: LRGP with B=16 and B=64 parallel episodes, 3 seeds each"
 agg "$R"/lrgp_fourrooms_b16_s{0,1,2} "$R"/ddqn_fourrooms_s{0,1,2} "$R"/ddqnher_fourrooms_s{0,1,2} --group-by algorithm \
     --out docs/results/fourrooms15_sota.md --plot docs/img/fourrooms15_sota.png \
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

@@ -17,6 +17,7 @@ jobs() {
   for s in 0 1 2; do
     echo "lrgp_fourrooms_b16_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=16 seed=$s"
     echo "lrgp_empty_b16_s$s env=minigrid_empty train.episodes=5000 train.num_envs=16 seed=$s"
+    echo "lrgp_empty_b64_s$s env=minigrid_empty train.episodes=5000 train.num_envs=64 seed=$s"  # the grids' default B since 2026-12-18
   done
   for s in 0 1 2; do
     echo "lrgp_fourrooms_b4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=4 seed=$s"
@@ -24,17 +25,23 @@ jobs() {
   # --- the goal Pendulum with the settings that work (env=pendulum, 2026-12-17; the Pendulum jobs
   # below it ran the thesis's written settings, now env=pendulum_thesis): LRGP with and without the
   # one-run pairs under the thesis's test rule (the first stopped at episode 288), LRGP with the
-  # test_retry=direct default, SAC+HER and SAC; 16 parallel episodes, evaluation every 32
-  echo "pendulum_lrgp_s0 env=pendulum env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
-  echo "pendulum_lrgp_runpairs_s0 env=pendulum env.one_run_pairs=true env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
-  echo "pendulum_lrgp_direct_s1 env=pendulum train.episodes=416 eval.every=32 seed=1"
-  echo "pendulum_lrgp_direct_s2 env=pendulum train.episodes=512 eval.every=32 seed=2"
-  echo "pendulum_sacher_s0 algo=sac_her env=pendulum train.episodes=416 eval.every=32 seed=0"
-  echo "pendulum_sacher_s1 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=1"
-  echo "pendulum_sacher_s2 algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=2"
-  echo "pendulum_sac_s0 algo=sac env=pendulum train.episodes=288 eval.every=32 seed=0"
+  # test_retry=direct default, SAC+HER and SAC; 16 parallel episodes, evaluation every 32. These ran
+  # with 100 low / 20 high updates per episode, the env=pendulum default until 2026-12-18 ($u100)
+  u100="env.low_updates_per_episode=100 env.high_updates_per_episode=20"
+  echo "pendulum_lrgp_s0 env=pendulum $u100 env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_lrgp_runpairs_s0 env=pendulum $u100 env.one_run_pairs=true env.test_retry=not_allowed train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_lrgp_direct_s1 env=pendulum $u100 train.episodes=416 eval.every=32 seed=1"
+  echo "pendulum_lrgp_direct_s2 env=pendulum $u100 train.episodes=512 eval.every=32 seed=2"
+  echo "pendulum_sacher_s0 algo=sac_her env=pendulum $u100 train.episodes=416 eval.every=32 seed=0"
+  echo "pendulum_sacher_s1 algo=sac_her env=pendulum $u100 train.episodes=512 eval.every=32 seed=1"
+  echo "pendulum_sacher_s2 algo=sac_her env=pendulum $u100 train.episodes=512 eval.every=32 seed=2"
+  echo "pendulum_sac_s0 algo=sac env=pendulum $u100 train.episodes=288 eval.every=32 seed=0"
   for s in 1 2; do
-    echo "pendulum_sac_s$s algo=sac env=pendulum train.episodes=512 eval.every=32 seed=$s"
+    echo "pendulum_sac_s$s algo=sac env=pendulum $u100 train.episodes=512 eval.every=32 seed=$s"
+  done
+  # ... and with the updates halved (50 / 10 per episode, the env=pendulum default since 2026-12-18)
+  for s in 0 1 2; do
+    echo "pendulum_lrgp_u50_s$s env=pendulum train.episodes=512 eval.every=32 seed=$s"
   done
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # Bellman estimation with a learned high-level alpha (thesis Figure 5.5 without the entropy confound)

@@ -34,6 +34,7 @@ from lrgp_torchrl.utils.machine import describe_machine  # noqa: E402
 VARIANTS = {
     "defaults": [],
     "B=1": ["train.num_envs=1"],  # the thesis's one-episode-at-a-time protocol
+    "B=16": ["train.num_envs=16"],
     "B=64": ["train.num_envs=64"],
     "compiled": ["agent.high.compile=true", "agent.low.compile=true"],
     "eager": ["agent.high.compile=false", "agent.low.compile=false"],
@@ -121,7 +122,7 @@ def main(argv=None):
     p.add_argument("--author", type=Path, required=True, help="DEST of author-code.sh (holds author/, gsm/, venv/)")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--ours", nargs="+", default=["defaults", "B=1", "B=64"], choices=list(VARIANTS))
+    p.add_argument("--ours", nargs="+", default=["defaults", "B=1", "B=16"], choices=list(VARIANTS))
     p.add_argument("--to-success", action="store_true", help="time our defaults to test success 0.9 instead")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = p.parse_args(argv)

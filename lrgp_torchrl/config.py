@@ -49,6 +49,9 @@ class EnvConfig:
     kwargs: dict = field(default_factory=dict)
     # per-env learning parameters (thesis Tables A.3 and A.5), read by the algorithm configs
     episodes: int = 5000
+    #: parallel training episodes B this env trains with by default (train.num_envs reads it;
+    #: the thesis's protocol is 1)
+    num_envs: int = 16
     gamma: float = 1.0
     low_horizon: int = 4
     high_horizon: int = 15
@@ -266,6 +269,7 @@ def validate(cfg, choices: dict | None = None) -> None:
         _fail("env.size", f"must be >= 2, got {cfg.env.size}")
     if cfg.env.max_steps is not None:
         _positive("env.max_steps", cfg.env.max_steps)
+    _positive("env.num_envs", cfg.env.num_envs)
     _choice("env.test_retry", cfg.env.test_retry, TEST_RETRY_RULES)
     if not (cfg.device == "cpu" or str(cfg.device).startswith("cuda")):
         _fail("device", f"must be 'cpu' or 'cuda[:N]', got {cfg.device!r}")

@@ -27,6 +27,7 @@ BAD_VALUES = {
     "threads": (["threads=-1"], "threads"),
     "train.episodes": (["train.episodes=0"], "train.episodes"),
     "train.num_envs": (["train.num_envs=0"], "train.num_envs"),
+    "env.num_envs": (["env.num_envs=0"], "env.num_envs"),
     "train.checkpoint_every": (["train.checkpoint_every=-1"], "train.checkpoint_every"),
     "train.checkpoint_minutes": (["train.checkpoint_minutes=-1"], "train.checkpoint_minutes"),
     "train.progress": (["train.progress=fancy"], "train.progress"),
@@ -110,6 +111,16 @@ def test_pointmaze_medium_is_pointmaze_on_the_medium_maze():
                        "high_updates_per_episode": (30, 60), "next_run_subgoals": (False, True)}
     assert medium.env.high_horizon * medium.env.low_horizon == 600  # PointMaze Medium's own limit
     assert medium.agent.low.algorithm == "sac" and medium.lrgp.next_run_subgoals is True
+
+
+def test_parallel_episodes_default_to_the_envs_and_an_override_wins():
+    """``train.num_envs`` reads the env's default B (``env.num_envs``); ``train.num_envs=N`` on the
+    command line replaces it, whatever the env says."""
+    assert composed("env=minigrid_empty", "env.num_envs=3").train.num_envs == 3
+    assert composed("env=minigrid_empty", "env.num_envs=3", "train.num_envs=1").train.num_envs == 1
+    for name in ("minigrid_empty", "minigrid_fourrooms", "pendulum", "pointmaze"):
+        cfg = composed(f"env={name}")
+        assert cfg.train.num_envs == cfg.env.num_envs >= 1
 
 
 def test_a_bad_value_fails_before_torch_is_imported(tmp_path):

@@ -2,6 +2,7 @@
 name: minigrid_fourrooms
 size: 15
 max_steps: null        # 8 * size
+num_envs: 64           # parallel training episodes B (thesis: 1); as good per episode as 16 (docs/results.md)
 episodes: 25000
 gamma: 1.0
 low_horizon: 4

@@ -2,9 +2,10 @@
 # from the bottom at rest, with learning settings that solve it (docs/results.md, "Goal Pendulum"):
 # a discount of 0.98 (Table A.4: 0.2, under which being k steps from the goal is worth 0.2^k), SAC's
 # learned alpha (automatic entropy tuning; Table A.4: fixed 1, whose entropy bonus outweighs the
-# -1 step rewards) and one low-level update per two env steps (100 per 200-step episode; high level
-# 20), and no one-run pairs in the high-level expansion (with them the greedy proposer learns to
-# propose the goal itself, which is penalised). The settings the thesis writes: env=pendulum_thesis.
+# -1 step rewards), one low-level update per four env steps (50 per 200-step episode; high level 10;
+# thesis: 5 each; 100 / 20 learned no better in 3 seeds at twice the time, docs/results.md), and no
+# one-run pairs in the high-level expansion (with them the greedy proposer learns to propose the
+# goal itself, which is penalised). The settings the thesis writes: env=pendulum_thesis.
 defaults:
   - override /agent.low@_global_.agent.low: sac
 name: pendulum
@@ -16,8 +17,8 @@ low_horizon: 15
 high_horizon: 15
 run_limit: actions
 visited_goals: false
-low_updates_per_episode: 100
-high_updates_per_episode: 20
+low_updates_per_episode: 50
+high_updates_per_episode: 10
 sac_fixed_alpha: false
 one_run_pairs: false
 test_retry: direct
