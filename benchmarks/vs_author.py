@@ -4,8 +4,9 @@ The author's ``train_lrgp.py`` (installed beside ours by ``../shared/tools/autho
 defaults: FourRooms 15x15, B = 1, evaluation every 50 episodes on 50 test episodes) and our
 ``train.py`` with its defaults and with the variants named by ``--ours``, each a fresh process,
 run in turn within each round (so a slow spell of the machine hits every program alike), for
-``--rounds`` rounds; it prints each program's median seconds per training episode (evaluation
-and start-up included) and its ratio to the author's. ``--to-success`` instead times our defaults
+``--rounds`` rounds; it prints each program's median seconds per training episode, over the whole
+process (evaluation and start-up included) and between its first and last evaluation (evaluation
+included, start-up not), and their ratios to the author's. ``--to-success`` instead times our defaults
 to the first evaluation at test success >= 0.9 (``train.stop_at_success=0.9``) for each seed, and
 prints the episodes it took and the episodes per second beside the time.
 
@@ -84,27 +85,42 @@ def _timed(cmd, cwd, env, pattern, scale=1.0):
     return time.perf_counter() - t0, evals
 
 
+def steady_rate(evals: list[tuple[int, float, float]]) -> float:
+    """Seconds per training episode between a run's first and last evaluation (evaluations
+    included, start-up excluded: imports, building, the compile's cache load)."""
+    (e0, _, t0), (e1, _, t1) = evals[0], evals[-1]
+    return (t1 - t0) / (e1 - e0) if e1 > e0 else float("nan")
+
+
 def side_by_side(args) -> None:
     names = ["author", *args.ours]
     times: dict[str, list[float]] = {n: [] for n in names}
+    steady: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.rounds):
         for name in names:
             if name == "author":
-                wall, _ = run_author(args.author, args.episodes)
+                wall, evals = run_author(args.author, args.episodes)
             else:
-                wall, _ = run_ours(VARIANTS[name], args.episodes)
+                wall, evals = run_ours(VARIANTS[name], args.episodes)
             times[name].append(wall)
-            print(f"round {r + 1} {name}: {wall:.1f} s", flush=True)
+            steady[name].append(steady_rate(evals))
+            print(f"round {r + 1} {name}: {wall:.1f} s, {steady[name][-1]:.3f} s per episode between its first and "
+                  f"last evaluation (episodes {evals[0][0]}-{evals[-1][0]})", flush=True)
     ref = statistics.median(times["author"])
-    print(f"\n{args.episodes} FourRooms 15x15 training episodes, evaluation every 50 on 50, whole process, "
-          f"median of {args.rounds} alternating rounds; {describe_machine()}\n")
-    print("| program | wall s (each round) | median s | s per training episode | author / this |")
-    print("|---|---|---|---|---|")
+    ref_steady = statistics.median(steady["author"])
+    print(f"\n{args.episodes} FourRooms 15x15 training episodes, evaluation every 50 on 50, median of {args.rounds} "
+          f"alternating rounds; {describe_machine()}. Whole process: wall time over the training episodes "
+          "(start-up included); steady: seconds per episode between the first and the last evaluation "
+          "(evaluations included, start-up not)\n")
+    print("| program | wall s (each round) | median s | whole process s per episode | author / this | "
+          "steady s per episode (each round) | steady author / this |")
+    print("|---|---|---|---|---|---|---|")
     for name in names:
-        med = statistics.median(times[name])
+        med, med_steady = statistics.median(times[name]), statistics.median(steady[name])
         label = "author's train_lrgp.py" if name == "author" else f"ours, {name}"
         print(f"| {label} | {' / '.join(f'{t:.1f}' for t in times[name])} | {med:.1f} | "
-              f"{med / args.episodes:.3f} | {ref / med:.2f} |")
+              f"{med / args.episodes:.3f} | {ref / med:.2f} | {' / '.join(f'{t:.3f}' for t in steady[name])} | "
+              f"{ref_steady / med_steady:.2f} |")
 
 
 def to_success(args) -> None:

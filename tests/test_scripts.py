@@ -582,3 +582,15 @@ def test_results_scripts_agree_with_the_stored_runs():
     assert len(read) > 50
     missing = sorted({r for r in read if not all((ROOT / r / f).is_file() for f in ("eval.csv", "summary.json", "config.yaml"))})
     assert not missing, f"make_results.sh reads runs that are not stored: {missing}"
+
+
+# --- benchmarks/vs_author.py -----------------------------------------------------------------------
+def test_vs_author_steady_rate_leaves_start_up_out():
+    """The steady rate is the time between the first and the last evaluation over the episodes
+    between them: a start-up delay before the first evaluation does not change it."""
+    vs_author = _module("lrgp_vs_author_script", ROOT / "benchmarks" / "vs_author.py")
+    evals = [(50, 0.0, 12.0), (100, 0.1, 17.0), (300, 0.2, 37.0)]
+    assert vs_author.steady_rate(evals) == pytest.approx(0.1)
+    late = [(e, s, t + 30.0) for e, s, t in evals]
+    assert vs_author.steady_rate(late) == pytest.approx(0.1)
+    assert np.isnan(vs_author.steady_rate(evals[:1]))
