@@ -14,7 +14,8 @@ defaults:
 # Every key's default and meaning is in one place, the schema (lrgp_torchrl/config.py); this file and the
 # group files set only what differs from it. `python train.py --cfg job` prints the whole composed config.
 # The defaults a newcomer gets: parallel training episodes (train.num_envs, from env.num_envs: 64 on the
-# grids, 16 on the continuous envs; the thesis's protocol is train.num_envs=1), torch threads = the usable cores (threads=0), a checkpoint every 2 minutes.
+# grids, 16 on the continuous envs; the thesis's protocol is train.num_envs=1), torch threads = the
+# usable cores (threads=0), a checkpoint every 2 minutes.
 train:
   episodes: ${env.episodes}
   num_envs: ${env.num_envs}

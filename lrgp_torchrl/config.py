@@ -160,7 +160,7 @@ class ExplorationConfig:
 @dataclass
 class TrainConfig:
     episodes: int = 5000
-    #: parallel training episodes (B); the thesis's protocol is 1
+    #: parallel training episodes (B); conf/config.yaml sets it to env.num_envs; the thesis's protocol is 1
     num_envs: int = 16
     checkpoint_every: int = 1000
     #: also checkpoint when this many minutes of training passed since the last checkpoint (0: off),
