@@ -69,12 +69,13 @@ agg "$R"/lrgp_pendulum10k_s0 "$R"/sacher_pendulum10k_s0 --group-by algorithm \
 agg "$R"/pendulum_lrgp_s0 "$R"/pendulum_lrgp_direct_s{1,2} "$R"/pendulum_sacher_s{0,1,2} "$R"/pendulum_sac_s{0,1,2} \
     --group-by algorithm --out docs/results/pendulum_settings.md --plot docs/img/pendulum_settings.png \
     --title "Goal Pendulum, 100/20 updates: LRGP (SAC/SAC), SAC+HER, SAC; 3 seeds, B=16"
-# ... and at both update budgets: 100 low / 20 high updates per episode (the env=pendulum default until
+# ... and at both update budgets (LRGP, SAC+HER, SAC): 100 low / 20 high updates per episode (the env=pendulum default until
 # 2026-12-18) and 50 / 10 (the default since); LRGP's seed 0 at 100/20 used the thesis's test rule through 416
 agg "$R"/pendulum_lrgp_s0 "$R"/pendulum_lrgp_direct_s{1,2} "$R"/pendulum_lrgp_u50_s{0,1,2} \
-    "$R"/pendulum_sacher_s{0,1,2} "$R"/pendulum_sacher_u50_s{0,1,2} --group-by algorithm,agent.low.updates_per_episode \
+    "$R"/pendulum_sacher_s{0,1,2} "$R"/pendulum_sacher_u50_s{0,1,2} "$R"/pendulum_sac_s{0,1,2} "$R"/pendulum_sac_u50_s{0,1,2} \
+    --group-by algorithm,agent.low.updates_per_episode \
     --out docs/results/pendulum_updates.md --plot docs/img/pendulum_updates.png \
-    --title "Goal Pendulum: LRGP and SAC+HER, 100/20 and 50/10 updates, 3 seeds, B=16"
+    --title "Goal Pendulum: LRGP, SAC+HER, SAC at 100/20 and 50/10 updates, 3 seeds, B=16"
 # PointMaze UMaze (gymnasium-robotics through the adapter), after the observation-bounds fix (commit
 # 93ed671): env=pointmaze defaults, 3 seeds each, and the old defaults (seed 0)
 agg "$R"/pointmaze_{lrgp,sacher}_s{0,1,2} "$R"/pointmaze_{lrgp,sacher}_olddefaults_s0 --group-by run \

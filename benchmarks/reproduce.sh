@@ -43,6 +43,7 @@ jobs() {
   for s in 0 1 2; do
     echo "pendulum_lrgp_u50_s$s env=pendulum train.episodes=512 eval.every=32 seed=$s"
     echo "pendulum_sacher_u50_s$s algo=sac_her env=pendulum train.episodes=512 eval.every=32 seed=$s"
+    echo "pendulum_sac_u50_s$s algo=sac env=pendulum train.episodes=512 eval.every=32 seed=$s"
   done
   echo "lrgp_pendulum_b16_s0 env=pendulum_thesis train.episodes=2000 train.num_envs=16 seed=0"
   # Bellman estimation with a learned high-level alpha (thesis Figure 5.5 without the entropy confound)
