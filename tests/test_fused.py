@@ -19,9 +19,11 @@ TORQUE = Bounded(-2 * torch.ones(1), 2 * torch.ones(1), (1,))
 SMALL = (32, 32, 32)
 
 
-def batch_for(action_spec, n=64, seed=0):
+def batch_for(action_spec, n=64, seed=0, all_terminal=False):
     g = torch.Generator().manual_seed(seed)
     terminated = torch.rand(n, 1, generator=g) < 0.3
+    if all_terminal:  # LRGP's Monte Carlo high level: every transition terminal
+        terminated = torch.ones_like(terminated)
     return TensorDict({
         "observation": torch.rand(n, 3, generator=g) * (N - 1), "desired_goal": torch.rand(n, 2, generator=g) * (N - 1),
         "action": action_spec.rand((n,)),
@@ -36,12 +38,13 @@ CASES = [("ddqn", Categorical(3)), ("ddqn", OneHot(3)), ("sac", GRID_GOALS), ("s
 LEARNED = dict(fixed_alpha=False, alpha=0.3)
 
 
+@pytest.mark.parametrize("all_terminal", [False, True], ids=["mixed", "all-terminal"])
 @pytest.mark.parametrize("gamma", [1.0, 0.9])
 @pytest.mark.parametrize("algo,action_spec,kwargs", [c + ({},) for c in CASES] + [("sac", TORQUE, LEARNED),
                                                                                  ("sac", GRID_GOALS, LEARNED)],
                          ids=["ddqn-categorical", "ddqn-onehot", "sac-goals", "sac-torque", "sac-torque-learned-alpha",
                               "sac-goals-learned-alpha"])
-def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwargs, gamma):
+def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwargs, gamma, all_terminal):
     torch.manual_seed(0)
     agent = make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=gamma, **kwargs)
     fused = fused_update(agent.loss_module)
@@ -50,7 +53,7 @@ def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwar
     with torch.no_grad():
         for t in agent._foreach[0]:
             t.add_(0.05 * torch.randn_like(t))
-    batch = batch_for(action_spec)
+    batch = batch_for(action_spec, all_terminal=all_terminal)
     params = [p for p in agent.loss_module.parameters() if p.requires_grad]
     torch.manual_seed(1)
     stock = agent.loss_module(batch.clone())
@@ -58,8 +61,14 @@ def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwar
     stock_grads = torch.autograd.grad(stock_total, params, allow_unused=True)
     for p in params:
         p.grad = None
+    calls = []
+    if algo == "sac":  # record whether the update bootstrapped (all-terminal batches need not)
+        compute = fused._compute
+        fused._compute = lambda *a: calls.append(a[-1]) or compute(*a)
     torch.manual_seed(1)
     losses, total = fused(batch.clone())
+    if algo == "sac":
+        assert calls == [not all_terminal]
     if kwargs.get("fixed_alpha") is False:
         assert "loss_alpha" in losses.keys() and agent.loss_module.log_alpha in params
     for key in losses.keys():

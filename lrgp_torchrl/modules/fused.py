@@ -305,7 +305,7 @@ class FusedSAC:
             alpha = log_alpha.detach().exp()
             losses, critic_grads, actor_grads = self._compute(
                 obs, nobs, action, reward, terminated, next_noise, noise, alpha,
-                self.loss.value_estimator.gamma, with_actor)
+                self.loss.value_estimator.gamma, with_actor, not bool(terminated.all()))
         if actor_grads is not None:
             _set_grads(self.actor[0], actor_grads)
         _set_grads(self.critic[0], critic_grads)
@@ -326,7 +326,7 @@ class FusedSAC:
         return out, total
 
     def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: torch.Tensor,
-                       with_actor: bool):
+                       with_actor: bool, bootstrap: bool = True):
         """The losses of the class docstring (``(actor, critic, entropy)``) and their gradients by
         hand (``(d weight, d bias)`` per layer of the critics, and of the actor if ``with_actor``,
         else ``None``): the chain rule through the ReLU MLPs (:func:`_mlp_backward`), the critics'
@@ -335,11 +335,17 @@ class FusedSAC:
         against the stock ``SACLoss`` under autograd."""
         n, dim = obs.shape[0], noise.shape[-1]
         actor_layers, critic_layers = self.actor[0], self.critic[0]
-        out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
-        next_action, next_log_prob, _, _ = self._sample(out[n:], next_noise)
-        next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
-        next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
-        target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
+        if bootstrap:
+            out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
+            next_action, next_log_prob, _, _ = self._sample(out[n:], next_noise)
+            next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
+            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
+            target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
+        else:
+            # every transition terminal (LRGP's Monte Carlo high level, Section 4.3.2): the target
+            # is the reward, and the next states' actions and target critics are not needed
+            out, actor_inputs = _mlp_cached(obs, *self.actor)
+            target = reward
         # critics: sum_i mean (Q_i(s, a) - y)^2
         pred, critic_inputs = _mlp_cached(torch.cat([obs, action], -1), *self.critic)
         err = pred - target
