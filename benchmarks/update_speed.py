@@ -14,8 +14,10 @@ Settings compared, each an :class:`lrgp_torchrl.modules.Agent` built by ``make_a
 - ``stock+compile+simd1``: the same with inductor's C++ vectorisation off (``cpp.simdlen=1``);
 - ``raw``: the same arithmetic in plain PyTorch with autograd (no TensorDict, no loss module).
 
-Agents: ``ddqn``, ``sac`` (fixed alpha, the thesis's) and ``sac-learned-alpha`` (automatic entropy
-tuning, the continuous envs' default).
+Agents: ``ddqn``, ``sac`` (fixed alpha, the thesis's), ``sac-learned-alpha`` (automatic entropy
+tuning, the continuous envs' default) and ``sac-terminal`` (fixed alpha on batches whose every
+transition is terminal: LRGP's Monte Carlo high level, Section 4.3.2, whose fused update needs no
+next-state actor or target critics).
 
 Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]
 [--algorithms ddqn sac sac-learned-alpha]``
@@ -44,14 +46,19 @@ OBS = Bounded(torch.zeros(3), torch.tensor([N - 1.0, N - 1.0, 3.0]), (3,))
 GOAL = Bounded(torch.zeros(2), torch.full((2,), N - 1.0), (2,))
 ACTIONS = {"ddqn": Categorical(3), "sac": Bounded(torch.zeros(2), torch.full((2,), float(N)), (2,))}
 #: agents benchmarked: name -> (make_agent algorithm, extra make_agent kwargs)
-AGENTS = {"ddqn": ("ddqn", {}), "sac": ("sac", {}), "sac-learned-alpha": ("sac", {"fixed_alpha": False})}
+AGENTS = {"ddqn": ("ddqn", {}), "sac": ("sac", {}), "sac-learned-alpha": ("sac", {"fixed_alpha": False}),
+          "sac-terminal": ("sac", {})}
+#: agents whose batches are all terminal
+ALL_TERMINAL = {"sac-terminal"}
 
 
-def make_batch(algorithm: str, generator: torch.Generator) -> TensorDict:
+def make_batch(algorithm: str, generator: torch.Generator, all_terminal: bool = False) -> TensorDict:
     def rand(*shape, high=N - 1.0):
         return torch.rand(*shape, generator=generator) * high
 
     done = torch.rand(B, 1, generator=generator) < 0.2
+    if all_terminal:
+        done = torch.ones_like(done)
     return TensorDict({
         "observation": rand(B, 3), "desired_goal": rand(B, 2), "action": ACTIONS[algorithm].rand((B,)),
         "next": {"observation": rand(B, 3), "desired_goal": rand(B, 2), "reward": -torch.ones(B, 1),
@@ -165,7 +172,7 @@ def main(argv=None):
         torch.set_num_threads(threads)
         for name in args.algorithms:
             algorithm, agent_kw = AGENTS[name]
-            batch = make_batch(algorithm, torch.Generator().manual_seed(0))
+            batch = make_batch(algorithm, torch.Generator().manual_seed(0), all_terminal=name in ALL_TERMINAL)
             steps, build = {}, {}
             # compiled agents share one code object: start each group with dynamo's cache empty so
             # that its recompile limit (8 entries) is never reached (past it dynamo runs eagerly)
@@ -184,7 +191,7 @@ def main(argv=None):
                 steps[setting] = (lambda a: lambda: a.update(batch))(agent)
                 print(f"  threads={threads} {name} {setting}: warm-up {build[setting]:.1f} s", file=sys.stderr, flush=True)
             torch.manual_seed(0)
-            if not agent_kw:  # the raw arithmetic has a fixed alpha
+            if not agent_kw:  # the raw arithmetic has a fixed alpha (and bootstraps: autograd's usual path)
                 steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
             for setting, ms in time_blocks(steps, args.iters, args.rounds).items():
                 rows.append((threads, name, setting, ms, build[setting]))

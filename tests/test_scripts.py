@@ -551,7 +551,7 @@ def test_speed_benchmarks_print_their_tables():
     upd = subprocess.run([sys.executable, "benchmarks/update_speed.py", "--threads", "1", "--iters", "2", "--rounds",
                           "1", "--no-compile"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
     out = _check(upd, "update_speed.py")
-    assert cpu_model() in out and {"ddqn", "sac"} <= {line.split()[1] for line in out.splitlines()
+    assert cpu_model() in out and {"ddqn", "sac", "sac-terminal"} <= {line.split()[1] for line in out.splitlines()
                                                      if line.strip().startswith("1 ")}
     envs = subprocess.run([sys.executable, "benchmarks/env_speed.py", "--steps", "20", "--envs", "minigrid_empty",
                            "--batch", "1", "4"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
