@@ -20,7 +20,7 @@ transition is terminal: LRGP's Monte Carlo high level, Section 4.3.2, whose fuse
 next-state actor or target critics).
 
 Usage: ``python benchmarks/update_speed.py [--threads 1 2] [--iters 50] [--rounds 5] [--no-compile]
-[--algorithms ddqn sac sac-learned-alpha]``
+[--algorithms ddqn sac sac-learned-alpha sac-terminal] [--settings fused fused+compile ...]``
 """
 from __future__ import annotations
 
@@ -67,8 +67,8 @@ def make_batch(algorithm: str, generator: torch.Generator, all_terminal: bool = 
 
 
 def time_blocks(steps: dict, iters: int, rounds: int) -> dict:
-    """Best-of-``rounds`` ms per call of each step, the settings interleaved round by round so
-    that load from other processes on a shared machine hits them alike."""
+    """Best-of-``rounds`` ms per call of each step, the steps interleaved round by round so that
+    load from other processes on a shared machine hits them alike."""
     best = {k: float("inf") for k in steps}
     for _ in range(rounds):
         for k, step in steps.items():
@@ -166,18 +166,25 @@ def main(argv=None):
     parser.add_argument("--rounds", type=int, default=5, help="timed blocks per setting (best is kept)")
     parser.add_argument("--algorithms", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile settings (slow to build)")
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS),
+                        help="the settings to time (stock is always timed: the ratios are to it)")
     args = parser.parse_args(argv)
     rows = []
+    # every agent of a thread count is timed in one interleaved pool, so that rows of different
+    # algorithms compare (sac against sac-terminal); compiled agents share one code object each
+    # (the fused class's or the stock loss's), so dynamo's recompile limit (8 entries, past which
+    # it runs eagerly) is raised to hold them all
+    torch._dynamo.config.recompile_limit = 64
     for threads in args.threads:
         torch.set_num_threads(threads)
+        torch._dynamo.reset()
+        steps, build = {}, {}
         for name in args.algorithms:
             algorithm, agent_kw = AGENTS[name]
             batch = make_batch(algorithm, torch.Generator().manual_seed(0), all_terminal=name in ALL_TERMINAL)
-            steps, build = {}, {}
-            # compiled agents share one code object: start each group with dynamo's cache empty so
-            # that its recompile limit (8 entries) is never reached (past it dynamo runs eagerly)
-            torch._dynamo.reset()
             for setting, kw in SETTINGS.items():
+                if setting != "stock" and setting not in args.settings:
+                    continue
                 if setting == "lean+novmap" and algorithm != "sac":
                     continue
                 if "compile" in setting and args.no_compile:
@@ -187,14 +194,14 @@ def main(argv=None):
                 t0 = time.perf_counter()
                 for _ in range(3):  # warm-up (compiles)
                     agent.update(batch)
-                build[setting] = time.perf_counter() - t0
-                steps[setting] = (lambda a: lambda: a.update(batch))(agent)
-                print(f"  threads={threads} {name} {setting}: warm-up {build[setting]:.1f} s", file=sys.stderr, flush=True)
+                build[name, setting] = time.perf_counter() - t0
+                steps[name, setting] = (lambda a, b: lambda: a.update(b))(agent, batch)
+                print(f"  threads={threads} {name} {setting}: warm-up {build[name, setting]:.1f} s", file=sys.stderr, flush=True)
             torch.manual_seed(0)
             if not agent_kw:  # the raw arithmetic has a fixed alpha (and bootstraps: autograd's usual path)
-                steps["raw"], build["raw"] = raw_update(algorithm, batch), 0.0
-            for setting, ms in time_blocks(steps, args.iters, args.rounds).items():
-                rows.append((threads, name, setting, ms, build[setting]))
+                steps[name, "raw"], build[name, "raw"] = raw_update(algorithm, batch), 0.0
+        for (name, setting), ms in time_blocks(steps, args.iters, args.rounds).items():
+            rows.append((threads, name, setting, ms, build[name, setting]))
     print(f"\none update, batch {B}, hidden 4x128, {describe_machine()}, "
           f"best of {args.rounds} interleaved blocks of {args.iters}")
     print(f"{'threads':>7} {'algo':>17} {'setting':>19} {'ms/update':>10} {'vs stock':>9} {'warm-up s':>10}")
