@@ -62,13 +62,12 @@ def test_fused_losses_and_gradients_equal_the_stock_loss(algo, action_spec, kwar
     for p in params:
         p.grad = None
     calls = []
-    if algo == "sac":  # record whether the update bootstrapped (all-terminal batches need not)
-        compute = fused._compute
-        fused._compute = lambda *a: calls.append(a[-1]) or compute(*a)
+    # record whether the update bootstrapped (all-terminal batches need not)
+    compute = fused._compute
+    fused._compute = lambda *a: calls.append(a[-1]) or compute(*a)
     torch.manual_seed(1)
     losses, total = fused(batch.clone())
-    if algo == "sac":
-        assert calls == [not all_terminal]
+    assert calls == [not all_terminal]
     if kwargs.get("fixed_alpha") is False:
         assert "loss_alpha" in losses.keys() and agent.loss_module.log_alpha in params
     for key in losses.keys():
