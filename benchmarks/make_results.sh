@@ -53,6 +53,11 @@ agg "$R"/lrgp_empty_b16_s{0,1,2} "$R"/ddqn_empty_s{0,1,2} "$R"/ddqnher_empty_s{0
 agg "$R"/lrgp_empty_b{16,64}_s{0,1,2} --group-by train.num_envs \
     --out docs/results/empty15_parallel.md --plot docs/img/empty15_parallel.png \
     --title "Simple MiniGrid Empty 15x15: LRGP with B=16 and B=64 parallel episodes, 3 seeds each"
+# FourRooms, B = 64: the thesis's 5 / 5 updates per episode against 5 / 2 and 8 / 2 (low / high), to 0.90
+agg "$R"/fourrooms_b64_u5x5_s{0,1} "$R"/fourrooms_b64_u5x2_s0 "$R"/fourrooms_b64_u8x2_s{0,1} \
+    --group-by env.low_updates_per_episode,env.high_updates_per_episode \
+    --out docs/results/fourrooms15_update_budget.md --plot docs/img/fourrooms15_update_budget.png \
+    --title "Simple MiniGrid FourRooms 15x15, B=64: low / high updates per episode, to 0.90"
 agg "$R"/lrgp_fourrooms_b16_s{0,1,2} "$R"/ddqn_fourrooms_s{0,1,2} "$R"/ddqnher_fourrooms_s{0,1,2} --group-by algorithm \
     --out docs/results/fourrooms15_sota.md --plot docs/img/fourrooms15_sota.png \
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

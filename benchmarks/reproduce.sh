@@ -22,6 +22,16 @@ jobs() {
   for s in 0 1 2; do
     echo "lrgp_fourrooms_b4_s$s env=minigrid_fourrooms train.episodes=12000 train.num_envs=4 seed=$s"
   done
+  # --- FourRooms with B = 64 (the default) and fewer high-level updates per episode, to 0.90 test
+  # success (2026-12-18; docs/results.md, "Fewer high-level updates"): compiled updates, as the
+  # defaults do; the pairs with one seed ran side by side. u5x5: the thesis's 5 low / 5 high;
+  # u5x2: 5 / 2; u8x2: 8 / 2
+  stop="train.episodes=12000 train.stop_at_success=0.9 agent.low.compile=true agent.high.compile=true"
+  for s in 0 1; do
+    echo "fourrooms_b64_u5x5_s$s env=minigrid_fourrooms seed=$s $stop"
+    echo "fourrooms_b64_u8x2_s$s env=minigrid_fourrooms seed=$s $stop env.low_updates_per_episode=8 env.high_updates_per_episode=2"
+  done
+  echo "fourrooms_b64_u5x2_s0 env=minigrid_fourrooms seed=0 $stop env.high_updates_per_episode=2"
   # --- the goal Pendulum with the settings that work (env=pendulum, 2026-12-17; the Pendulum jobs
   # below it ran the thesis's written settings, now env=pendulum_thesis): LRGP with and without the
   # one-run pairs under the thesis's test rule (the first stopped at episode 288), LRGP with the
