@@ -170,6 +170,13 @@ def _batch_tensors(batch: TensorDictBase):
     return obs, nobs, batch.get("action"), reward, terminated
 
 
+def _bootstraps(terminated: torch.Tensor) -> bool:
+    """Whether a batch's targets need the next states: False when every transition is terminal,
+    as those of a Monte Carlo high level (Section 4.3.2), whose target is then the reward. A
+    Python bool (one host read per update), so the compiled update specialises on it."""
+    return not bool(terminated.all())
+
+
 class FusedDDQN:
     """Double DQN's loss (``DQNLoss(double_dqn=True, loss_function="l2")``): ``(Q(s)[a] - y)^2``
     averaged, ``y = r + gamma (1 - terminated) Q_target(s')[argmax_a Q(s')]`` (thesis Table A.1)."""
@@ -204,15 +211,14 @@ class FusedDDQN:
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
             loss, grads = self._compute(obs, nobs, action, reward, terminated, self.loss.value_estimator.gamma,
-                                        not bool(terminated.all()))
+                                        _bootstraps(terminated))
         _set_grads(self.online[0], grads)
         return TensorDict(loss=loss), loss
 
     def _compute_eager(self, obs, nobs, action, reward, terminated, gamma: torch.Tensor, bootstrap: bool = True):
         """The loss and the online network's ``(d weight, d bias)`` per layer (plain tensors in and
         out, no side effects: what ``compile=True`` hands to ``torch.compile``). ``bootstrap=False``
-        (every transition terminal, as a Monte Carlo high level's, Section 4.3.2): the target is
-        the reward, without the next states' forward passes."""
+        (:func:`_bootstraps`): the target is the reward, without the next states' forward passes."""
         if bootstrap:
             next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
             next_value = _mlp(nobs, *self.target).gather(-1, next_action)
@@ -313,7 +319,7 @@ class FusedSAC:
             alpha = log_alpha.detach().exp()
             losses, critic_grads, actor_grads = self._compute(
                 obs, nobs, action, reward, terminated, next_noise, noise, alpha,
-                self.loss.value_estimator.gamma, with_actor, not bool(terminated.all()))
+                self.loss.value_estimator.gamma, with_actor, _bootstraps(terminated))
         if actor_grads is not None:
             _set_grads(self.actor[0], actor_grads)
         _set_grads(self.critic[0], critic_grads)
@@ -350,8 +356,7 @@ class FusedSAC:
             next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
             target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
         else:
-            # every transition terminal (LRGP's Monte Carlo high level, Section 4.3.2): the target
-            # is the reward, and the next states' actions and target critics are not needed
+            # every transition terminal (:func:`_bootstraps`): no next-state actions or target critics
             out, actor_inputs = _mlp_cached(obs, *self.actor)
             target = reward
         # critics: sum_i mean (Q_i(s, a) - y)^2
