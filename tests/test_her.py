@@ -213,6 +213,30 @@ def test_rollout_chunks_equal_step_by_step():
     assert out["relabelled"].sum() == (~out["relabelled"]).sum()
 
 
+def test_add_step_of_leaves_equals_add():
+    """The collector's append (a mapping of leaves, with valid masks) gives what add gives."""
+    ticks = stream(ENV_LENGTHS)
+    gen = torch.Generator().manual_seed(3)
+    valids = [torch.rand(2, generator=gen) < 0.8 for _ in ticks]
+    by_td, by_leaves = (HindsightExperienceReplay(all_equal, batch_size=2, max_episode_steps=5, n_relabel=2,
+                                                  generator=torch.Generator().manual_seed(0)) for _ in range(2))
+    for step, valid in zip(ticks, valids):
+        end = step["next", "done"].squeeze(-1)
+        a = by_td.add(step, episode_end=end, valid=valid)
+        leaves = {k: step.get(k) for k in step.keys(include_nested=True, leaves_only=True)}
+        b = by_leaves.add_step(leaves, episode_end=end, valid=valid)
+        assert a.batch_size == b.batch_size and (a == b).all()
+        assert torch.equal(by_td.lengths, by_leaves.lengths)
+    leaves = {k: ticks[0].get(k) for k in ticks[0].keys(include_nested=True, leaves_only=True)}
+    no = torch.zeros(2, dtype=torch.bool)
+    with pytest.raises(ValueError, match="entries changed"):
+        by_leaves.add_step({**leaves, "extra": torch.zeros(2, 1)}, episode_end=no, valid=no)
+    with pytest.raises(ValueError, match="'observation' has shape"):
+        by_leaves.add_step({**leaves, "observation": torch.zeros(2, 4)}, episode_end=no, valid=no)
+    with pytest.raises(ValueError, match="batched envs"):
+        HindsightExperienceReplay(all_equal, batch_size=(), max_episode_steps=5).add_step(leaves, no, no)
+
+
 def test_unbatched_env_steps_and_rollouts():
     ticks = [tick[0] for tick in stream([[2, 3]])]  # batch [] steps
     her = HindsightExperienceReplay(all_equal, batch_size=(), max_episode_steps=3)

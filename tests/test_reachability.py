@@ -282,6 +282,36 @@ def test_visited_goals_discrete(backend):
         visited.add(torch.tensor([[20.0, 0.0]]))
 
 
+@pytest.mark.parametrize("backend,capacity", [("dense", None), ("dense", 50), ("sorted", None)])
+@pytest.mark.parametrize("check", [True, False])
+def test_visited_goals_masked_add_adds_exactly_the_masked_rows(backend, capacity, check):
+    """The collector's per-step add (``mask``: the envs that acted) equals adding ``goals[mask]``,
+    also when one cell appears in a masked and an unmasked row of the same call."""
+    _, gs = minigrid_spaces()
+    gen = torch.Generator().manual_seed(0)
+    masked, indexed = VisitedGoals(gs, capacity=capacity, backend=backend), VisitedGoals(gs, capacity=capacity, backend=backend)
+    for _ in range(30):
+        goals = torch.randint(0, 15, (8, 2), generator=gen).float()
+        goals[1] = goals[0]  # the same cell, once kept and once masked out
+        mask = torch.rand(8, generator=gen) < 0.5
+        mask[0], mask[1] = False, True
+        masked.add(goals, check=check, mask=mask)
+        indexed.add(goals[mask], check=check)
+    cells = torch.tensor([[x, y] for x in range(15) for y in range(15)], dtype=torch.float32)
+    assert len(masked) == len(indexed) > 0
+    assert (masked.query(cells) == indexed.query(cells)).all()
+    if check:
+        with pytest.raises(ValueError, match="mask"):
+            masked.add(cells[:3], mask=torch.ones(2, dtype=torch.bool))
+
+
+def test_visited_goals_masked_add_on_a_continuous_space():
+    sp = pendulum_space()
+    visited = VisitedGoals(sp)
+    visited.add(torch.tensor([[3.1, 0.0], [1.0, 0.0]]), check=False, mask=torch.tensor([True, False]))
+    assert visited.query(torch.tensor([[3.1, 0.0], [1.0, 0.0]])).tolist() == [True, False]
+
+
 def test_visited_goals_continuous():
     sp = pendulum_space()
     visited = VisitedGoals(sp, capacity=2)

@@ -349,7 +349,7 @@ class HierarchicalCollector(BaseCollector):
             self.env_steps += int(acting.sum())
         stuck = self._advance_runs(step, env_terminated | env_truncated)
         if self.train and self.visited_goals is not None:
-            self.visited_goals.add(nxt["achieved_goal"][acting], check=False)
+            self.visited_goals.add(nxt["achieved_goal"], check=False, mask=acting)
 
         # success: an empty stack, or the env ending the episode on its own goal, reached in passing
         # during a run towards a subgoal (an env that terminates for another reason, e.g. a
@@ -408,18 +408,19 @@ class HierarchicalCollector(BaseCollector):
             stuck = run_end & returned & ~step.reached
         return stuck
 
-    def _low_transition(self, step: _Step, env_truncated: torch.Tensor) -> TensorDictBase:
-        """The low level's transition of this tick: its goal is the subgoal it pursued, with
-        reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1)."""
-        nxt, B, reached = step.next, step.obs.shape[0], step.reached
-        return TensorDict(
-            observation=step.obs, achieved_goal=step.ag, desired_goal=step.top, action=step.action,
-            next=TensorDict(observation=nxt["observation"], achieved_goal=nxt["achieved_goal"],
-                            desired_goal=step.top, reward=reached.float().unsqueeze(-1) - 1.0,
-                            terminated=reached.unsqueeze(-1), truncated=env_truncated.unsqueeze(-1),
-                            done=(reached | env_truncated).unsqueeze(-1), batch_size=[B], device=self.device),
-            batch_size=[B], device=self.device,
-        )
+    def _low_transition(self, step: _Step, env_truncated: torch.Tensor) -> dict:
+        """The low level's transition of this tick, as its leaves (the entries of a transition
+        TensorDict, nested keys as tuples; HER appends them without a TensorDict, see
+        :meth:`~lrgp_torchrl.data.HindsightExperienceReplay.add_step`): its goal is the subgoal
+        it pursued, with reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1)."""
+        nxt = step.next
+        reached, truncated = step.reached.unsqueeze(-1), env_truncated.unsqueeze(-1)
+        return {
+            "observation": step.obs, "achieved_goal": step.ag, "desired_goal": step.top, "action": step.action,
+            ("next", "observation"): nxt["observation"], ("next", "achieved_goal"): nxt["achieved_goal"],
+            ("next", "desired_goal"): step.top, ("next", "reward"): reached.float() - 1.0,
+            ("next", "terminated"): reached, ("next", "truncated"): truncated, ("next", "done"): reached | truncated,
+        }
 
     def _end_episodes(self, ended, success, failed, stuck, env_truncated) -> TensorDictBase:
         """Statistics of the episodes in ``ended``, their high-level expansion, and (training) a
@@ -458,13 +459,13 @@ class HierarchicalCollector(BaseCollector):
         if self._uses_negatives and bool(run_failed.any()):
             self.reachability.add_negative(runs[:, 0][run_failed], top[run_failed])
 
-    def _write_low(self, low_step, acting, ended):
+    def _write_low(self, low_step: dict, acting, ended):
         if self.low_buffer is None:
             return
         if self.her is not None:
-            out = self.her.add(low_step, episode_end=ended, valid=acting)
+            out = self.her.add_step(low_step, episode_end=ended, valid=acting)
         else:
-            out = low_step[acting]
+            out = TensorDict(low_step, batch_size=acting.shape, device=self.device)[acting]
         if out.batch_size[0]:
             self.low_buffer.extend(out)  # HERTransform writes HER's output (it has "relabelled") as it is
 

@@ -54,7 +54,7 @@ done flag, where we recompute ``terminated``.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Mapping
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -261,6 +261,33 @@ class HindsightExperienceReplay:
         if nb == 0:  # one env -> B = 1
             step, end, valid = step.unsqueeze(0), end.unsqueeze(0), valid.unsqueeze(0)
         return self._write(step, end, valid)
+
+    def add_step(self, leaves: Mapping, episode_end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
+        """:meth:`add` for one step of B envs (``batch_size (B,)``) given as its leaves: a mapping
+        from the keys of the step TensorDict that :meth:`add` would take (nested ones as tuples,
+        ``("next", "reward")``) to ``[B, ...]`` tensors, with ``episode_end`` and ``valid`` as
+        ``[B]`` bool tensors on this device. The same result as :meth:`add`, without building a
+        TensorDict and checking it each step (the hierarchical collector's append, every tick:
+        at B = 1 that construction and those checks cost more than the append itself)."""
+        if len(self.batch_size) != 1:
+            raise ValueError("HindsightExperienceReplay.add_step: for batched envs (batch_size (B,)); use add")
+        B = self._n_envs
+        if self._episodes is None:  # the first step sets the layout, through add's checks
+            step = TensorDict(dict(leaves), batch_size=[B], device=self.device)
+            return self.add(step, episode_end=episode_end, valid=valid)
+        if leaves.keys() != self._keys:
+            keys = set(leaves.keys())
+            raise ValueError(f"HindsightExperienceReplay.add_step: the step's entries changed: "
+                             f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+        parts = []
+        for key, shape, _, _, n in self._layout:
+            value = leaves[key]
+            if value.shape[1:] != shape or value.shape[0] != B:
+                raise ValueError(f"HindsightExperienceReplay.add_step: {key!r} has shape {list(value.shape)}, "
+                                 f"expected {[B, *shape]}")
+            parts.append(value if value.dim() == 2 else value.reshape(B, n))
+        packed = torch.cat(parts, -1, out=torch.empty(B, self._width, dtype=torch.float64, device=self.device))
+        return self._write_one(packed, episode_end, valid)
 
     # Pending episodes are one packed float64 tensor [B, L, F] (every leaf flattened side by side;
     # exact for the floats, ints and bools of a transition): writing a step is then a single

@@ -129,6 +129,19 @@ class CellTable:
         inside = (keys >= 0) & (keys < self.n_keys)
         return self.contains_valid(keys.clamp(0, self.n_keys - 1)) & inside
 
+    def add_valid(self, keys: torch.Tensor, mask: torch.Tensor) -> None:
+        """Insert the int64 ``keys`` where ``mask`` (same shape), keys already known to lie in
+        ``0..n_keys-1`` on this table's device: no conversion, range check or boolean indexing
+        (the visited-goal history's per-step add, a few ops where :meth:`add` takes a dozen).
+        Only a dense table without a capacity (a plain set) takes this path; any other inserts
+        ``keys[mask]`` with :meth:`add`."""
+        if self.backend != "dense" or self.capacity is not None:
+            self.add(keys[mask])
+            return
+        # an accumulating put ORs a bool table: duplicate keys with mixed mask entries still add
+        self._table.index_put_((keys.reshape(-1),), mask.reshape(-1), accumulate=True)
+        self._count = None
+
     def add(self, keys: torch.Tensor):
         """Insert keys (any shape); keys already stored are ignored (and keep their FIFO age)."""
         keys = torch.as_tensor(keys, device=self.device).long().flatten()

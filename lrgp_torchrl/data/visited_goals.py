@@ -45,18 +45,29 @@ class VisitedGoals:
         """Number of entries: distinct cells (discrete), stored goals (continuous)."""
         return len(self._table)
 
-    def add(self, goals: torch.Tensor, check: bool = True):
-        """Add visited goals ``[P, dg]`` (the achieved goals of visited states). ``check=False``
-        skips the validation (and its host sync) for goals an env of this goal space produced."""
+    def add(self, goals: torch.Tensor, check: bool = True, mask: torch.Tensor | None = None):
+        """Add visited goals ``[P, dg]`` (the achieved goals of visited states); with ``mask``
+        (``[P]`` bool) only the rows where it is True (the collector's acting envs: no boolean
+        indexing on a discrete space). ``check=False`` skips the validation (and its host sync)
+        for goals an env of this goal space produced."""
         if check:
             goals = check_points(goals, self.goal_space.dim, "goals")
+            if mask is not None:  # validated: only the rows that are added are checked
+                if tuple(mask.shape) != tuple(goals.shape[:1]):
+                    raise ValueError(f"mask must have shape [{goals.shape[0]}], got {tuple(mask.shape)}")
+                goals, mask = goals[mask.to(goals.device, torch.bool)], None
         goals = goals.to(self.device)
+        if mask is not None:
+            mask = mask.to(device=self.device, dtype=torch.bool)
         if self.goal_space.discrete:
             if check and not bool(in_space(self.goal_space, goals).all()):
                 raise ValueError("goals must be integer points of the discrete goal space")
-            self._table.add(self.goal_space.index(goals))
+            if mask is None:
+                self._table.add(self.goal_space.index(goals))
+            else:
+                self._table.add_valid(self.goal_space.index(goals), mask)
         else:
-            self._table.add(goals)
+            self._table.add(goals if mask is None else goals[mask])
 
     def query(self, goals: torch.Tensor, epsilon: float = 0.0,
               generator: torch.Generator | None = None) -> torch.Tensor:
