@@ -138,7 +138,8 @@ class SimpleMiniGridEnv(GoalEnv):
         self._check_action_shape(action, ())
         if action.is_floating_point():
             raise TypeError(f"SimpleMiniGridEnv: actions are integers 0..2, got dtype {action.dtype}")
-        if ((action < 0) | (action > 2)).any():
+        lo, hi = torch.aminmax(action)  # one op for the range check (three and a reduction otherwise)
+        if int(lo) < 0 or int(hi) > 2:
             bad = action[(action < 0) | (action > 2)]
             raise ValueError(f"SimpleMiniGridEnv: actions must be 0 (left), 1 (right) or 2 (forward), got {bad.tolist()}")
         if self._next_state is not None:

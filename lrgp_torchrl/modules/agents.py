@@ -171,6 +171,8 @@ class Agent(nn.Module):
                              f"observation {tuple(obs.shape)} and desired_goal {tuple(goal.shape)}")
         if self._fast_act:
             x = torch.cat([obs, goal], -1)
+            if td.batch_dims == 1:  # [n, F] already (the collector's case): no reshapes, in or out
+                return td.update(self._fused.act(x, explore, None if self.egreedy is None else self.egreedy.eps))
             out = self._fused.act(x.reshape(-1, x.shape[-1]), explore, None if self.egreedy is None else self.egreedy.eps)
             lead = tuple(td.batch_size)
             for key, value in out.items():
