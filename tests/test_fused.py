@@ -246,9 +246,13 @@ def test_compile_auto_compiles_where_a_cpp_compiler_is_present(monkeypatch):
 
 
 @pytest.mark.parametrize("fused_", [True, False], ids=["fused", "stock"])
-def test_a_failed_compile_falls_back_to_the_eager_update(monkeypatch, caplog, fused_):
-    """A build that fails (here: a compiler that raises) warns once and trains exactly as eager."""
+def test_a_failed_compile_falls_back_to_the_eager_update(monkeypatch, caplog, fused_, tmp_path):
+    """A build that fails (here: a compiler that raises) warns once and trains exactly as eager
+    (the fused update first tries to build a stored compiled function: that fails too)."""
     from lrgp_torchrl.modules import fused
+    from lrgp_torchrl.utils import compile_cache
+
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path))  # empty: nothing stored to load
 
     def broken_compile(fn, **kwargs):
         def build_fails(*args, **kw):

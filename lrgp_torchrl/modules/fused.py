@@ -23,8 +23,9 @@ modules' on the same batch and the same random numbers (the critics' target acti
 first, then the actor's, as ``SACLoss.forward`` does). What the stock losses do beyond the
 arithmetic is not repeated: they also write a ``td_error`` priority into the sampled batch, which
 only prioritised replay reads (not used by LRGP). ``benchmarks/update_speed.py`` measures the gain.
-With ``compile=True`` each class's ``_compute_eager`` (batch and parameter tensors in, losses and
-gradients out, no side effects) runs under ``torch.compile`` (:func:`_maybe_compile`).
+With ``compile=True`` the arithmetic of each class, :func:`_ddqn_compute` and :func:`_sac_compute`
+(parameter and batch tensors and plain values in, losses and gradients out, no side effects), runs
+under ``torch.compile`` (:func:`_maybe_compile`).
 
 Supported: a :class:`~lrgp_torchrl.modules.networks.GoalConditionedMLP` with ReLU activations
 behind each network, as :func:`~lrgp_torchrl.modules.agents.make_agent` builds them;
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -44,6 +46,7 @@ from torch import nn
 from torchrl.modules import TanhNormal
 from torchrl.objectives import DQNLoss, SACLoss
 
+from ..utils import compile_cache
 from .networks import GoalConditionedMLP
 
 _log = logging.getLogger(__name__)
@@ -177,13 +180,41 @@ def _bootstraps(terminated: torch.Tensor) -> bool:
     return not bool(terminated.all())
 
 
+def _ddqn_compute(online, target, obs, nobs, action, reward, terminated, gamma: torch.Tensor, one_hot: bool,
+                  bootstrap: bool = True):
+    """:class:`FusedDDQN`'s loss and the online network's ``(d weight, d bias)`` per layer, from the
+    online and target networks' ``(layers, scale, offset)`` (:func:`_layers`) and the batch: a
+    function of tensors and plain values only, no side effects (what ``compile=True`` hands to
+    ``torch.compile``, and what :mod:`~lrgp_torchrl.utils.compile_cache` can store).
+    ``bootstrap=False`` (:func:`_bootstraps`): the target is the reward, without the next states'
+    forward passes."""
+    if bootstrap:
+        next_action = _mlp(nobs, *online).argmax(-1, keepdim=True)
+        next_value = _mlp(nobs, *target).gather(-1, next_action)
+        target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
+    else:
+        target = reward
+    layers, scale, offset = online
+    q, inputs = _mlp_cached(obs, layers, scale, offset)
+    if one_hot:
+        mask = action.to(q.dtype)
+    else:
+        index = action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long()
+        mask = torch.zeros_like(q).scatter_(-1, index, 1.0)
+    err = (q * mask).sum(-1, keepdim=True) - target
+    loss = err.pow(2).mean()
+    # d loss / d q: 2 (Q(s)[a] - y) / n at the taken action, 0 elsewhere
+    grads, _ = _mlp_backward(mask * err.mul(2.0 / err.shape[0]), inputs, layers)
+    return loss, grads
+
+
 class FusedDDQN:
     """Double DQN's loss (``DQNLoss(double_dqn=True, loss_function="l2")``): ``(Q(s)[a] - y)^2``
     averaged, ``y = r + gamma (1 - terminated) Q_target(s')[argmax_a Q(s')]`` (thesis Table A.1)."""
 
     def __init__(self, loss: DQNLoss, compile: bool | dict = False):
         self.loss = loss
-        self._compute = _maybe_compile(self._compute_eager, compile)
+        self._compute = _maybe_compile(_ddqn_compute, compile, store=True)
         self.refresh()
 
     def refresh(self):
@@ -210,33 +241,93 @@ class FusedDDQN:
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
-            loss, grads = self._compute(obs, nobs, action, reward, terminated, self.loss.value_estimator.gamma,
-                                        _bootstraps(terminated))
+            loss, grads = self._compute(self.online, self.target, obs, nobs, action, reward, terminated,
+                                        self.loss.value_estimator.gamma, self.one_hot, _bootstraps(terminated))
         _set_grads(self.online[0], grads)
         return TensorDict(loss=loss), loss
 
-    def _compute_eager(self, obs, nobs, action, reward, terminated, gamma: torch.Tensor, bootstrap: bool = True):
-        """The loss and the online network's ``(d weight, d bias)`` per layer (plain tensors in and
-        out, no side effects: what ``compile=True`` hands to ``torch.compile``). ``bootstrap=False``
-        (:func:`_bootstraps`): the target is the reward, without the next states' forward passes."""
-        if bootstrap:
-            next_action = _mlp(nobs, *self.online).argmax(-1, keepdim=True)
-            next_value = _mlp(nobs, *self.target).gather(-1, next_action)
-            target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
-        else:
-            target = reward
-        layers, scale, offset = self.online
-        q, inputs = _mlp_cached(obs, layers, scale, offset)
-        if self.one_hot:
-            mask = action.to(q.dtype)
-        else:
-            index = action.long().unsqueeze(-1) if action.dim() == q.dim() - 1 else action.long()
-            mask = torch.zeros_like(q).scatter_(-1, index, 1.0)
-        err = (q * mask).sum(-1, keepdim=True) - target
-        loss = err.pow(2).mean()
-        # d loss / d q: 2 (Q(s)[a] - y) / n at the taken action, 0 elsewhere
-        grads, _ = _mlp_backward(mask * err.mul(2.0 / err.shape[0]), inputs, layers)
-        return loss, grads
+
+class _SACNets(NamedTuple):
+    """What :func:`_sac_compute` reads of :class:`FusedSAC`'s networks: the actor's, the critics'
+    and the target critics' ``(layers, scale, offset)`` (:func:`_layers`; the critics stacked
+    ``[2, ...]``), the action box's centre and half-width, and the actor's scale mapping
+    (``NormalParamExtractor``'s biased softplus) with the box's log-Jacobian. Tensors and plain
+    values only: an argument of the compiled (and stored, :mod:`~lrgp_torchrl.utils.compile_cache`)
+    arithmetic."""
+
+    actor: tuple
+    critic: tuple
+    target: tuple
+    loc: torch.Tensor
+    half: torch.Tensor
+    scale_bias: float
+    scale_min: float
+    log_half_sum: float
+
+
+def _loc_scale(out: torch.Tensor, scale_bias: float, scale_min: float):
+    """``NormalParamExtractor`` on the actor's raw output: the mean and the biased-softplus scale."""
+    mean, raw_scale = out.chunk(2, -1)
+    return mean, nn.functional.softplus(raw_scale + scale_bias) + scale_min
+
+
+def _sample(nets: _SACNets, out: torch.Tensor, noise: torch.Tensor):
+    """Reparameterised action and its log-probability from the actor's raw output, with the
+    squashed ``t = tanh(mean + std noise)`` and ``std`` that the gradients need."""
+    mean, std = _loc_scale(out, nets.scale_bias, nets.scale_min)
+    u = torch.addcmul(mean, std, noise)
+    t = safe_tanh(u)
+    action = torch.addcmul(nets.loc, t, nets.half)
+    # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
+    log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
+    log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + nets.log_half_sum)
+    return action, log_prob, t, std
+
+
+def _sac_compute(nets: _SACNets, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: torch.Tensor,
+                 with_actor: bool, bootstrap: bool = True):
+    """:class:`FusedSAC`'s losses (its docstring; ``(actor, critic, entropy)``) and their gradients by
+    hand (``(d weight, d bias)`` per layer of the critics, and of the actor if ``with_actor``,
+    else ``None``): the chain rule through the ReLU MLPs (:func:`_mlp_backward`), the critics'
+    min, tanh and the biased softplus. Tensors and plain values in, tensors out, no side effects
+    (what ``compile=True`` hands to ``torch.compile``). ``tests/test_fused.py`` checks every gradient
+    against the stock ``SACLoss`` under autograd."""
+    n, dim = obs.shape[0], noise.shape[-1]
+    actor_layers, critic_layers = nets.actor[0], nets.critic[0]
+    if bootstrap:
+        out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *nets.actor)
+        next_action, next_log_prob, _, _ = _sample(nets, out[n:], next_noise)
+        next_q = _mlp(torch.cat([nobs, next_action], -1), *nets.target)  # [2, n, 1]
+        next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
+        target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
+    else:
+        # every transition terminal (:func:`_bootstraps`): no next-state actions or target critics
+        out, actor_inputs = _mlp_cached(obs, *nets.actor)
+        target = reward
+    # critics: sum_i mean (Q_i(s, a) - y)^2
+    pred, critic_inputs = _mlp_cached(torch.cat([obs, action], -1), *nets.critic)
+    err = pred - target
+    loss_qvalue = err.pow(2).sum(0).mean()
+    critic_grads, _ = _mlp_backward(err.mul(2.0 / n), critic_inputs, critic_layers)
+    # actor: mean(alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ = loc + half tanh(mean + std noise)
+    new_action, log_prob, t, std = _sample(nets, out[:n], noise)
+    q_new, q_inputs = _mlp_cached(torch.cat([obs, new_action], -1), *nets.critic)
+    q_min = q_new.amin(0, keepdim=True)
+    loss_actor = (alpha * log_prob - q_min.view(n)).mean()
+    actor_grads = None
+    if with_actor:
+        # d/dQ_i of -min_i Q_i / n: -1/n at the minimum (split evenly between ties, as amin does)
+        at_min = (q_new == q_min).to(q_new.dtype)
+        _, d_action = _mlp_backward(at_min.div_(at_min.sum(0, keepdim=True)).mul_(-1.0 / n), q_inputs,
+                                    critic_layers, weights=False, input_cols=dim, scale=nets.critic[1])
+        # u -> action (tanh onto the box), u -> log pi (d/du of -log(1 - tanh(u)^2) is 2 tanh(u)),
+        # std -> log pi (-log std) and u = mean + std noise
+        coef = alpha / n
+        d_u = torch.addcmul(t.mul(2.0 * coef), d_action * nets.half, 1.0 - t * t)
+        d_std = torch.addcmul(-coef / std, d_u, noise)
+        d_raw = d_std.mul_(torch.sigmoid(out[:n, dim:] + nets.scale_bias))  # d softplus(raw + bias)
+        actor_grads, _ = _mlp_backward(torch.cat([d_u, d_raw], -1), [h[:n] for h in actor_inputs], actor_layers)
+    return (loss_actor, loss_qvalue, -log_prob.mean()), critic_grads, actor_grads
 
 
 class FusedSAC:
@@ -258,7 +349,7 @@ class FusedSAC:
 
     def __init__(self, loss: SACLoss, compile: bool | dict = False):
         self.loss = loss
-        self._compute = _maybe_compile(self._compute_eager, compile)
+        self._compute = _maybe_compile(_sac_compute, compile, store=True)
         extractor = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
         mapping = extractor[0].scale_mapping
         self.scale_bias = float(mapping.bias)
@@ -280,35 +371,20 @@ class FusedSAC:
         self.target = _layers(t, _prefix(t))
         device = self.actor[0][0][0].device
         self.loc, self.half = self.loc.to(device), self.half.to(device)
-
-    def _loc_scale(self, out: torch.Tensor):
-        """``NormalParamExtractor`` on the actor's raw output: the mean and the biased-softplus scale."""
-        mean, raw_scale = out.chunk(2, -1)
-        return mean, nn.functional.softplus(raw_scale + self.scale_bias) + self.scale_min
-
-    def _sample(self, out: torch.Tensor, noise: torch.Tensor):
-        """Reparameterised action and its log-probability from the actor's raw output, with the
-        squashed ``t = tanh(mean + std noise)`` and ``std`` that the gradients need."""
-        mean, std = self._loc_scale(out)
-        u = torch.addcmul(mean, std, noise)
-        t = safe_tanh(u)
-        action = torch.addcmul(self.loc, t, self.half)
-        # Normal log-density of u, minus log|d action / d u| (tanh: 2 (log 2 - u - softplus(-2u)))
-        log_prob = (-0.5 * noise.pow(2) - std.log() - 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
-        log_prob = log_prob - (0.5 * math.log(2 * math.pi) * noise.shape[-1] + self.log_half_sum)
-        return action, log_prob, t, std
+        self.nets = _SACNets(self.actor, self.critic, self.target, self.loc, self.half, self.scale_bias,
+                             self.scale_min, self.log_half_sum)
 
     def act(self, x: torch.Tensor, explore: bool, eps=None) -> dict:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
         sample if ``explore`` (the same draw as its ``rsample``), else its deterministic sample
         (the mean pushed through tanh and the box), with the ``loc`` and ``scale`` it writes."""
-        mean, std = self._loc_scale(_mlp(x, *self.actor))
+        mean, std = _loc_scale(_mlp(x, *self.actor), self.scale_bias, self.scale_min)
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
         return {"action": torch.addcmul(self.loc, safe_tanh(u), self.half), "loc": mean, "scale": std}
 
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
-        (computed by hand, see :meth:`_compute_eager`); returns ``(losses, total)`` like the stock path."""
+        (computed by hand, see :func:`_sac_compute`); returns ``(losses, total)`` like the stock path."""
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         shape = (obs.shape[0], self.loc.shape[-1])
         # the stock loss draws the next-state actions first, then the actor's
@@ -318,7 +394,7 @@ class FusedSAC:
         with torch.no_grad():
             alpha = log_alpha.detach().exp()
             losses, critic_grads, actor_grads = self._compute(
-                obs, nobs, action, reward, terminated, next_noise, noise, alpha,
+                self.nets, obs, nobs, action, reward, terminated, next_noise, noise, alpha,
                 self.loss.value_estimator.gamma, with_actor, _bootstraps(terminated))
         if actor_grads is not None:
             _set_grads(self.actor[0], actor_grads)
@@ -338,51 +414,6 @@ class FusedSAC:
             else:
                 log_alpha.grad.add_(grad)
         return out, total
-
-    def _compute_eager(self, obs, nobs, action, reward, terminated, next_noise, noise, alpha, gamma: torch.Tensor,
-                       with_actor: bool, bootstrap: bool = True):
-        """The losses of the class docstring (``(actor, critic, entropy)``) and their gradients by
-        hand (``(d weight, d bias)`` per layer of the critics, and of the actor if ``with_actor``,
-        else ``None``): the chain rule through the ReLU MLPs (:func:`_mlp_backward`), the critics'
-        min, tanh and the biased softplus. Plain tensors in and out, no side effects (what
-        ``compile=True`` hands to ``torch.compile``). ``tests/test_fused.py`` checks every gradient
-        against the stock ``SACLoss`` under autograd."""
-        n, dim = obs.shape[0], noise.shape[-1]
-        actor_layers, critic_layers = self.actor[0], self.critic[0]
-        if bootstrap:
-            out, actor_inputs = _mlp_cached(torch.cat([obs, nobs]), *self.actor)
-            next_action, next_log_prob, _, _ = self._sample(out[n:], next_noise)
-            next_q = _mlp(torch.cat([nobs, next_action], -1), *self.target)  # [2, n, 1]
-            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).amin(0)
-            target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
-        else:
-            # every transition terminal (:func:`_bootstraps`): no next-state actions or target critics
-            out, actor_inputs = _mlp_cached(obs, *self.actor)
-            target = reward
-        # critics: sum_i mean (Q_i(s, a) - y)^2
-        pred, critic_inputs = _mlp_cached(torch.cat([obs, action], -1), *self.critic)
-        err = pred - target
-        loss_qvalue = err.pow(2).sum(0).mean()
-        critic_grads, _ = _mlp_backward(err.mul(2.0 / n), critic_inputs, critic_layers)
-        # actor: mean(alpha log pi(a~|s) - min_i Q_i(s, a~)), a~ = loc + half tanh(mean + std noise)
-        new_action, log_prob, t, std = self._sample(out[:n], noise)
-        q_new, q_inputs = _mlp_cached(torch.cat([obs, new_action], -1), *self.critic)
-        q_min = q_new.amin(0, keepdim=True)
-        loss_actor = (alpha * log_prob - q_min.view(n)).mean()
-        actor_grads = None
-        if with_actor:
-            # d/dQ_i of -min_i Q_i / n: -1/n at the minimum (split evenly between ties, as amin does)
-            at_min = (q_new == q_min).to(q_new.dtype)
-            _, d_action = _mlp_backward(at_min.div_(at_min.sum(0, keepdim=True)).mul_(-1.0 / n), q_inputs,
-                                        critic_layers, weights=False, input_cols=dim, scale=self.critic[1])
-            # u -> action (tanh onto the box), u -> log pi (d/du of -log(1 - tanh(u)^2) is 2 tanh(u)),
-            # std -> log pi (-log std) and u = mean + std noise
-            coef = alpha / n
-            d_u = torch.addcmul(t.mul(2.0 * coef), d_action * self.half, 1.0 - t * t)
-            d_std = torch.addcmul(-coef / std, d_u, noise)
-            d_raw = d_std.mul_(torch.sigmoid(out[:n, dim:] + self.scale_bias))  # d softplus(raw + bias)
-            actor_grads, _ = _mlp_backward(torch.cat([d_u, d_raw], -1), [h[:n] for h in actor_inputs], actor_layers)
-        return (loss_actor, loss_qvalue, -log_prob.mean()), critic_grads, actor_grads
 
 
 def compiler_available() -> str | None:
@@ -405,15 +436,47 @@ def resolve_compile(compile: bool | dict | None) -> bool | dict:
     return compile
 
 
+_UNSET = object()
+
+
+def _call_key(args: tuple) -> tuple:
+    """A cheap key of a call's arguments for :class:`_CompiledOrEager`'s stored functions: the
+    top-level tensors' shapes and plain values (nested inputs, such as the networks' parameters,
+    are left to the stored function's own guards)."""
+    return tuple(a.shape if isinstance(a, torch.Tensor) else a if isinstance(a, (bool, int, float, str)) else type(a)
+                 for a in args)
+
+
 class _CompiledOrEager:
     """``torch.compile(fn)``, falling back to ``fn`` itself for good, with one warning, if the
     first call fails to build (no working compiler, an unsupported op): a run never dies of the
-    compiler. A failure of ``fn`` itself raises again from the eager call."""
+    compiler. A failure of ``fn`` itself raises again from the eager call.
 
-    def __init__(self, fn, **kwargs):
+    ``store=True`` (pure functions of tensors and plain values: :func:`_ddqn_compute`,
+    :func:`_sac_compute`): each new call signature first tries a compiled function stored on disk
+    by an earlier run (:func:`lrgp_torchrl.utils.compile_cache.load_or_build`: no dynamo tracing
+    at start-up), or builds and stores one; where that fails, or its guards reject a call, the
+    ordinary compiled function runs instead."""
+
+    def __init__(self, fn, store: bool = False, **kwargs):
         self.eager, self.compiled, self._checked = fn, torch.compile(fn, **kwargs), False
+        self._compile_kwargs = kwargs
+        #: stored compiled functions by call signature (None: none for it), or None without store
+        self._stored: dict | None = {} if store else None
 
     def __call__(self, *args, **kwargs):
+        if self._stored is not None and not kwargs and self.compiled is not self.eager:
+            key = _call_key(args)
+            stored = self._stored.get(key, _UNSET)
+            if stored is _UNSET:
+                stored = self._stored[key] = compile_cache.load_or_build(self.eager, self._compile_kwargs, args)
+            if stored is not None:
+                try:
+                    return stored(*args)
+                except Exception as err:  # noqa: BLE001  (a guard that does not hold; fn is pure: run it again below)
+                    _log.debug("stored compiled %s not used (%s: %s)", self.eager.__name__, type(err).__name__,
+                               str(err).splitlines()[0] if str(err) else "")
+                    self._stored[key] = None
         if self._checked:
             return self.compiled(*args, **kwargs)
         try:
@@ -427,7 +490,7 @@ class _CompiledOrEager:
         return out
 
 
-def _maybe_compile(fn, compile: bool | dict | None):
+def _maybe_compile(fn, compile: bool | dict | None, store: bool = False):
     """``fn`` itself, or ``torch.compile(fn)`` (whole graph, static shapes: the replay batch size
     is fixed) with ``compile``'s keyword arguments if it is a dict, falling back to ``fn`` if the
     build fails (:class:`_CompiledOrEager`); None: compile where a C++ compiler is present.
@@ -437,7 +500,7 @@ def _maybe_compile(fn, compile: bool | dict | None):
     if not compile:
         return fn
     kwargs = {"fullgraph": True, "dynamic": False, **(compile if isinstance(compile, dict) else {})}
-    return _CompiledOrEager(fn, **kwargs)
+    return _CompiledOrEager(fn, store=store, **kwargs)
 
 
 def unsupported_reason(loss) -> str | None:

@@ -1,0 +1,104 @@
+"""Compiled updates kept on disk, so that a later run skips dynamo's tracing (docs/speed.md,
+"Start-up: stored compiled updates").
+
+``torch.compile`` traces a function with dynamo on its first call in every process, even when
+inductor's cache already holds the kernels; for the two levels' fused updates that tracing is a
+few seconds of every run's start-up on the 2-core machine. ``torch.compile(fn).aot_compile(example)``
+(torch 2.13, marked experimental there) returns a compiled function that can be saved and loaded
+without tracing, and whose guards still check every call's inputs (shapes, dtypes, the plain values
+it specialised on). :func:`load_or_build` keeps one file per function, argument signature, torch
+build and CPU under :func:`cache_dir` and returns None whenever anything fails, so that the caller
+falls back to the ordinary ``torch.compile`` path: a run never depends on this cache.
+
+Only for pure functions of tensors and plain values, defined at module level (no modules or
+closures among their inputs): the fused DDQN and SAC arithmetic of
+:mod:`lrgp_torchrl.modules.fused`. Switch it off, or move it, with the environment variable
+``LRGP_TORCHRL_COMPILE_CACHE`` (``0``, or a directory).
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import logging
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+__all__ = ["ENV", "cache_dir", "signature", "load_or_build"]
+
+_log = logging.getLogger(__name__)
+
+#: the environment variable that moves the cache (a directory) or switches it off (0, off, false, no)
+ENV = "LRGP_TORCHRL_COMPILE_CACHE"
+
+
+def cache_dir() -> Path | None:
+    """Where compiled functions are kept: ``$LRGP_TORCHRL_COMPILE_CACHE``, else a folder in
+    inductor's cache directory (which holds the kernels they use); None if switched off."""
+    value = os.environ.get(ENV, "").strip()
+    if value.lower() in ("0", "off", "false", "no"):
+        return None
+    if value:
+        return Path(value)
+    from torch._inductor.runtime.cache_dir_utils import cache_dir as inductor_cache_dir
+
+    return Path(inductor_cache_dir()) / "lrgp_torchrl_aot"
+
+
+def signature(value):
+    """What compiled code may specialise on in a (nested) argument: tensors' shape, strides, dtype,
+    device and ``requires_grad``, and plain values; raises TypeError for anything else."""
+    if isinstance(value, torch.Tensor):
+        return ("tensor", tuple(value.shape), value.stride(), str(value.dtype), str(value.device), value.requires_grad)
+    if isinstance(value, (list, tuple)):
+        return (type(value).__name__, tuple(signature(v) for v in value))
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return (type(value).__name__, repr(value))
+    raise TypeError(f"compile_cache: cannot key an argument of type {type(value).__name__}")
+
+
+def _key(fn: Callable, compile_kwargs: dict, args: tuple) -> str:
+    source = hashlib.sha256(Path(inspect.getsourcefile(fn)).read_bytes()).hexdigest()
+    parts = (fn.__module__, fn.__qualname__, source, torch.__version__, sys.version_info[:2], platform.machine(),
+             torch.backends.cpu.get_cpu_capability(), repr(sorted(compile_kwargs.items())), signature(args))
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+
+def load_or_build(fn: Callable, compile_kwargs: dict, args: tuple) -> Callable | None:
+    """``torch.compile(fn, **compile_kwargs)`` for calls like ``fn(*args)``, loaded from
+    :func:`cache_dir` if it is there, else built with ``aot_compile`` and stored (atomically: a
+    run killed meanwhile leaves no partial file). None if the cache is off or building fails
+    (logged at debug level): the caller then compiles as usual. The result raises RuntimeError
+    on a call whose inputs its guards do not accept."""
+    directory = cache_dir()
+    if directory is None:
+        return None
+    try:
+        path = directory / f"{fn.__name__}-{_key(fn, compile_kwargs, args)}.bin"
+    except Exception as err:  # noqa: BLE001  (an argument it cannot key: compile as usual)
+        _log.debug("compile cache: no key for %s (%s)", fn.__qualname__, err)
+        return None
+    if path.exists():
+        try:
+            with open(path, "rb") as fh:
+                loaded = torch.compiler.load_compiled_function(fh)
+            _log.debug("compile cache: loaded %s", path)
+            return loaded
+        except Exception as err:  # noqa: BLE001  (a file of another build, a missing kernel: build anew)
+            _log.debug("compile cache: could not load %s (%s: %s); building it anew", path, type(err).__name__, err)
+    try:
+        built = torch.compile(fn, **compile_kwargs).aot_compile((args, {}))
+    except Exception as err:  # noqa: BLE001  (no aot_compile, an unsupported function: compile as usual)
+        _log.debug("compile cache: aot_compile of %s failed (%s: %s)", fn.__qualname__, type(err).__name__, err)
+        return None
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        built.save_compiled_function(str(path))
+        _log.debug("compile cache: stored %s", path)
+    except Exception as err:  # noqa: BLE001  (unwritable directory, unpicklable guard: use it unstored)
+        _log.debug("compile cache: could not store %s (%s: %s)", path, type(err).__name__, err)
+    return built

@@ -1,0 +1,88 @@
+"""Compiled updates stored on disk (lrgp_torchrl.utils.compile_cache): a later agent loads them,
+they compute what the ordinary compiled path computes, and every failure falls back to it."""
+import os
+
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+import pytest
+import torch
+from torchrl.data import Categorical
+
+from lrgp_torchrl.modules import fused, make_agent
+from lrgp_torchrl.utils import compile_cache
+from test_fused import GOAL, GRID_GOALS, OBS, SMALL, batch_for
+
+COMPILE = {"fullgraph": True, "dynamic": False}
+
+
+def _affine(x, w, k: float):
+    """A pure function of tensors and a plain value, as the cache requires."""
+    return (x @ w).mul(k).add(1.0)
+
+
+def test_a_stored_function_is_loaded_keyed_and_rebuilt_when_unreadable(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
+    x, w = torch.randn(4, 3), torch.randn(3, 2)
+    built = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+    (path,) = tmp_path.glob("_affine-*.bin")
+    with caplog.at_level("DEBUG", logger=compile_cache.__name__):
+        loaded = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+    assert "compile cache: loaded" in caplog.text
+    assert torch.equal(loaded(x, w, 2.0), built(x, w, 2.0))
+    torch.testing.assert_close(loaded(x, w, 2.0), _affine(x, w, 2.0))
+    with pytest.raises(RuntimeError):  # its guards still check the inputs
+        loaded(torch.randn(5, 3), w, 2.0)
+    compile_cache.load_or_build(_affine, COMPILE, (x, w, 3.0))  # another plain value: another file
+    assert len(list(tmp_path.glob("_affine-*.bin"))) == 2
+    path.write_bytes(b"not a compiled function")  # a broken file is built anew
+    again = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+    torch.testing.assert_close(again(x, w, 2.0), _affine(x, w, 2.0))
+    assert path.read_bytes() != b"not a compiled function"
+
+
+def test_the_cache_can_be_switched_off_and_refuses_what_it_cannot_key(monkeypatch):
+    monkeypatch.setenv(compile_cache.ENV, "0")
+    assert compile_cache.cache_dir() is None
+    assert compile_cache.load_or_build(_affine, COMPILE, (torch.zeros(1, 1), torch.zeros(1, 1), 1.0)) is None
+    monkeypatch.delenv(compile_cache.ENV)
+    assert compile_cache.cache_dir().name == "lrgp_torchrl_aot"
+    with pytest.raises(TypeError, match="cannot key"):
+        compile_cache.signature({"a": 1})
+
+
+@pytest.mark.parametrize("algo,action_spec", [("ddqn", Categorical(3)), ("sac", GRID_GOALS)], ids=["ddqn", "sac"])
+def test_a_stored_update_trains_exactly_as_the_ordinary_compiled_one(algo, action_spec, tmp_path, monkeypatch, caplog):
+    """Agents that build, then load, the stored update, one compiled as usual (cache off), one eager."""
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
+    caplog.set_level("DEBUG", logger=compile_cache.__name__)
+    agents = []
+    for compile in (True, True, "off", False):
+        if compile == "off":
+            monkeypatch.setenv(compile_cache.ENV, "0")
+        torch.manual_seed(0)
+        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, compile=compile != False))  # noqa: E712
+        for step in range(5):
+            torch.manual_seed(step)
+            agents[-1].update(batch_for(action_spec, seed=step, all_terminal=step % 2 == 1))
+    # both call signatures (mixed and all-terminal batches) were stored by the first agent
+    assert len(list(tmp_path.glob(f"_{algo}_compute-*.bin"))) == 2
+    messages = [r.getMessage() for r in caplog.records]
+    assert sum(m.startswith("compile cache: stored") for m in messages) == 2
+    assert sum(m.startswith("compile cache: loaded") for m in messages) == 2  # by the second agent
+    states = [a.state_dict() for a in agents]
+    for key, value in states[0].items():
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(value, states[1][key]) and torch.equal(value, states[2][key]), key
+            torch.testing.assert_close(value, states[3][key], rtol=1e-4, atol=1e-5, msg=key)
+
+
+def test_a_stored_function_whose_guards_refuse_a_call_falls_back_to_the_ordinary_compile(monkeypatch):
+    def refusing(*args):
+        raise RuntimeError("GuardManager check failed")
+
+    monkeypatch.setattr(compile_cache, "load_or_build", lambda fn, kwargs, args: refusing)
+    wrapper = fused._CompiledOrEager(_affine, store=True, **COMPILE)
+    x, w = torch.randn(4, 3), torch.randn(3, 2)
+    torch.testing.assert_close(wrapper(x, w, 2.0), _affine(x, w, 2.0))
+    assert list(wrapper._stored.values()) == [None]  # not tried again for that signature
+    torch.testing.assert_close(wrapper(x, w, 2.0), _affine(x, w, 2.0))
