@@ -39,7 +39,11 @@ VARIANTS = {
     "B=64": ["train.num_envs=64"],
     "compiled": ["agent.high.compile=true", "agent.low.compile=true"],
     "eager": ["agent.high.compile=false", "agent.low.compile=false"],
+    "unstored": [],  # the defaults with the stored compiled updates switched off (UNSTORED below)
 }
+#: environment of variants beyond their overrides: "unstored" compiles as a first run would, with
+#: inductor's kernels cached but dynamo tracing again (lrgp_torchrl.utils.compile_cache off)
+VARIANT_ENV = {"unstored": {"LRGP_TORCHRL_COMPILE_CACHE": "0"}}
 AUTHOR_LINE = re.compile(r"Episode\s+(\d+):\s+([\d.]+)% Achieved")
 
 
@@ -54,14 +58,14 @@ def run_author(author: Path, episodes: int, seed: int | None = None) -> tuple[fl
     return _timed(cmd, author / "author", env, AUTHOR_LINE, scale=0.01)
 
 
-def run_ours(overrides: list[str], episodes: int | None) -> tuple[float, list[tuple[int, float, float]]]:
+def run_ours(overrides: list[str], episodes: int | None, extra_env: dict | None = None) -> tuple[float, list[tuple[int, float, float]]]:
     """Wall time of ``python train.py env=minigrid_fourrooms <overrides>``, whole process, and its
     evaluations read back from the run's eval.csv (episode, test success, seconds since start)."""
     with tempfile.TemporaryDirectory() as d:
         cmd = [sys.executable, "train.py", "env=minigrid_fourrooms", *overrides, f"hydra.run.dir={d}"]
         if episodes is not None:
             cmd.append(f"train.episodes={episodes}")
-        env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING"}
+        env = {**os.environ, "RL_LOGGING_LEVEL": "WARNING", **(extra_env or {})}
         wall, _ = _timed(cmd, ROOT, env, None)
         evals = []
         lines = (Path(d) / "eval.csv").read_text().splitlines()
@@ -101,7 +105,7 @@ def side_by_side(args) -> None:
             if name == "author":
                 wall, evals = run_author(args.author, args.episodes)
             else:
-                wall, evals = run_ours(VARIANTS[name], args.episodes)
+                wall, evals = run_ours(VARIANTS[name], args.episodes, VARIANT_ENV.get(name))
             times[name].append(wall)
             steady[name].append(steady_rate(evals))
             print(f"round {r + 1} {name}: {wall:.1f} s, {steady[name][-1]:.3f} s per episode between its first and "

@@ -91,7 +91,9 @@ class AgentConfig:
     #: torch.compile the update: the fused arithmetic (below) if it applies, else the stock loss.
     #: null (default): wherever a C++ compiler is present (a failed build falls back to eager, with a
     #: warning); false: eager. The first run on a machine builds the kernels (inductor caches them on
-    #: disk for later runs); build times and gains: docs/speed.md, "Side by side with the author's code"
+    #: disk for later runs) and stores the compiled fused updates, which later runs load without
+    #: tracing them again (lrgp_torchrl/utils/compile_cache.py; LRGP_TORCHRL_COMPILE_CACHE=0 switches
+    #: that off); build times and gains: docs/speed.md, "Side by side with the author's code"
     compile: Optional[bool] = None
     #: how updates are computed: "fused" (DDQN / SAC arithmetic of lrgp_torchrl/modules/fused.py,
     #: the same losses as the stock TorchRL modules in fewer ops; other algorithms run "lean"),

@@ -180,7 +180,7 @@ def _bootstraps(terminated: torch.Tensor) -> bool:
     return not bool(terminated.all())
 
 
-def _ddqn_compute(online, target, obs, nobs, action, reward, terminated, gamma: torch.Tensor, one_hot: bool,
+def _ddqn_compute(online, target_net, obs, nobs, action, reward, terminated, gamma: torch.Tensor, one_hot: bool,
                   bootstrap: bool = True):
     """:class:`FusedDDQN`'s loss and the online network's ``(d weight, d bias)`` per layer, from the
     online and target networks' ``(layers, scale, offset)`` (:func:`_layers`) and the batch: a
@@ -190,7 +190,7 @@ def _ddqn_compute(online, target, obs, nobs, action, reward, terminated, gamma: 
     forward passes."""
     if bootstrap:
         next_action = _mlp(nobs, *online).argmax(-1, keepdim=True)
-        next_value = _mlp(nobs, *target).gather(-1, next_action)
+        next_value = _mlp(nobs, *target_net).gather(-1, next_action)
         target = torch.where(terminated, 0.0, next_value).mul_(gamma).add_(reward)
     else:
         target = reward
