@@ -233,6 +233,10 @@ def test_add_step_of_leaves_equals_add():
         by_leaves.add_step({**leaves, "extra": torch.zeros(2, 1)}, episode_end=no, valid=no)
     with pytest.raises(ValueError, match="'observation' has shape"):
         by_leaves.add_step({**leaves, "observation": torch.zeros(2, 4)}, episode_end=no, valid=no)
+    with pytest.raises(ValueError, match=r"valid must be a \[2\] bool tensor"):
+        by_leaves.add_step(leaves, episode_end=no, valid=no.unsqueeze(-1))
+    with pytest.raises(ValueError, match="episode_end must be"):
+        by_leaves.add_step(leaves, episode_end=no.long(), valid=no)
     with pytest.raises(ValueError, match="batched envs"):
         HindsightExperienceReplay(all_equal, batch_size=(), max_episode_steps=5).add_step(leaves, no, no)
 

@@ -272,6 +272,11 @@ class HindsightExperienceReplay:
         if len(self.batch_size) != 1:
             raise ValueError("HindsightExperienceReplay.add_step: for batched envs (batch_size (B,)); use add")
         B = self._n_envs
+        for name, flags in (("episode_end", episode_end), ("valid", valid)):
+            if not isinstance(flags, torch.Tensor) or flags.shape != (B,) or flags.dtype != torch.bool:
+                raise ValueError(f"HindsightExperienceReplay.add_step: {name} must be a [{B}] bool tensor, got "
+                                 f"{tuple(flags.shape) if isinstance(flags, torch.Tensor) else type(flags).__name__}"
+                                 f"{'' if not isinstance(flags, torch.Tensor) else ' ' + str(flags.dtype)}")
         if self._episodes is None:  # the first step sets the layout, through add's checks
             step = TensorDict(dict(leaves), batch_size=[B], device=self.device)
             return self.add(step, episode_end=episode_end, valid=valid)
