@@ -1,5 +1,5 @@
-"""Compiled updates kept on disk, so that a later run skips dynamo's tracing (docs/speed.md,
-"Start-up: stored compiled updates").
+"""Compiled updates kept on disk, so that a later run skips dynamo's tracing (docs/speed.md, "Side
+by side with the author's code (2026-12-18, morning)": measured start-up and fallbacks).
 
 ``torch.compile`` traces a function with dynamo on its first call in every process, even when
 inductor's cache already holds the kernels; for the two levels' fused updates that tracing is a
