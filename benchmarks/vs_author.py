@@ -39,7 +39,7 @@ VARIANTS = {
     "B=64": ["train.num_envs=64"],
     "compiled": ["agent.high.compile=true", "agent.low.compile=true"],
     "eager": ["agent.high.compile=false", "agent.low.compile=false"],
-    "unstored": [],  # the defaults with the stored compiled updates switched off (UNSTORED below)
+    "unstored": [],  # the defaults with the stored compiled updates switched off (VARIANT_ENV below)
 }
 #: environment of variants beyond their overrides: "unstored" compiles as a first run would, with
 #: inductor's kernels cached but dynamo tracing again (lrgp_torchrl.utils.compile_cache off)
