@@ -281,9 +281,7 @@ class HindsightExperienceReplay:
             step = TensorDict(dict(leaves), batch_size=[B], device=self.device)
             return self.add(step, episode_end=episode_end, valid=valid)
         if leaves.keys() != self._keys:
-            keys = set(leaves.keys())
-            raise ValueError(f"HindsightExperienceReplay.add_step: the step's entries changed: "
-                             f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
+            self._check_keys(set(leaves.keys()))
         parts = []
         for key, shape, _, _, n in self._layout:
             value = leaves[key]
@@ -327,9 +325,12 @@ class HindsightExperienceReplay:
             self._episodes = torch.zeros(step.batch_size[0], self.max_episode_steps, self._width,
                                          dtype=torch.float64, device=self.device)
             return
-        keys = set(step.keys(include_nested=True, leaves_only=True))
+        self._check_keys(set(step.keys(include_nested=True, leaves_only=True)))
+
+    def _check_keys(self, keys: set):
+        """A step's entries must be those of the first step (the pending episodes' layout)."""
         if keys != self._keys:
-            raise ValueError(f"HindsightExperienceReplay.add: the step's entries changed: "
+            raise ValueError(f"HindsightExperienceReplay: the step's entries changed: "
                              f"missing {sorted(map(str, self._keys - keys))}, new {sorted(map(str, keys - self._keys))}")
 
     def _write(self, step: TensorDictBase, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:

@@ -352,41 +352,39 @@ class FusedSAC:
         self._compute = _maybe_compile(_sac_compute, compile, store=True)
         extractor = [m for m in loss.actor_network.modules() if isinstance(m, NormalParamExtractor)]
         mapping = extractor[0].scale_mapping
-        self.scale_bias = float(mapping.bias)
-        self.scale_min = float(mapping.min_val)
         dist_kwargs = loss.actor_network.module[-1].distribution_kwargs
         low, high = dist_kwargs["low"], dist_kwargs["high"]
-        self.loc = (high + low) / 2
-        self.half = (high - low) / 2
-        self.log_half_sum = float(torch.log(self.half).sum())
+        half = (high - low) / 2
+        #: the action box and the scale mapping, fixed at construction (refresh re-reads the networks)
+        self._box = ((high + low) / 2, half, float(mapping.bias), float(mapping.min_val), float(torch.log(half).sum()))
         self.learn_alpha = not loss.fixed_alpha
         self.refresh()
 
     def refresh(self):
-        """Re-read the parameter tensors (after the module was moved or its tensors replaced)."""
+        """Re-read the parameter tensors (after the module was moved or its tensors replaced) into
+        :attr:`nets`, everything the arithmetic reads."""
         loss = self.loss
         a, q, t = loss.actor_network_params, loss.qvalue_network_params, loss.target_qvalue_network_params
-        self.actor = _layers(a, _prefix(a))
-        self.critic = _layers(q, _prefix(q))
-        self.target = _layers(t, _prefix(t))
-        device = self.actor[0][0][0].device
-        self.loc, self.half = self.loc.to(device), self.half.to(device)
-        self.nets = _SACNets(self.actor, self.critic, self.target, self.loc, self.half, self.scale_bias,
-                             self.scale_min, self.log_half_sum)
+        actor = _layers(a, _prefix(a))
+        device = actor[0][0][0].device
+        loc, half, scale_bias, scale_min, log_half_sum = self._box
+        self.nets = _SACNets(actor, _layers(q, _prefix(q)), _layers(t, _prefix(t)), loc.to(device), half.to(device),
+                             scale_bias, scale_min, log_half_sum)
 
     def act(self, x: torch.Tensor, explore: bool, eps=None) -> dict:
         """The stock ``ProbabilisticActor`` on a concatenated input ``[n, F]``: a ``TanhNormal``
         sample if ``explore`` (the same draw as its ``rsample``), else its deterministic sample
         (the mean pushed through tanh and the box), with the ``loc`` and ``scale`` it writes."""
-        mean, std = _loc_scale(_mlp(x, *self.actor), self.scale_bias, self.scale_min)
+        nets = self.nets
+        mean, std = _loc_scale(_mlp(x, *nets.actor), nets.scale_bias, nets.scale_min)
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
-        return {"action": torch.addcmul(self.loc, safe_tanh(u), self.half), "loc": mean, "scale": std}
+        return {"action": torch.addcmul(nets.loc, safe_tanh(u), nets.half), "loc": mean, "scale": std}
 
     def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
         (computed by hand, see :func:`_sac_compute`); returns ``(losses, total)`` like the stock path."""
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
-        shape = (obs.shape[0], self.loc.shape[-1])
+        shape = (obs.shape[0], self.nets.loc.shape[-1])
         # the stock loss draws the next-state actions first, then the actor's
         next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
@@ -397,8 +395,8 @@ class FusedSAC:
                 self.nets, obs, nobs, action, reward, terminated, next_noise, noise, alpha,
                 self.loss.value_estimator.gamma, with_actor, _bootstraps(terminated))
         if actor_grads is not None:
-            _set_grads(self.actor[0], actor_grads)
-        _set_grads(self.critic[0], critic_grads)
+            _set_grads(self.nets.actor[0], actor_grads)
+        _set_grads(self.nets.critic[0], critic_grads)
         out = TensorDict(loss_actor=losses[0], loss_qvalue=losses[1], entropy=losses[2], alpha=alpha)
         total = out["loss_qvalue"] + out["loss_actor"] if with_actor else out["loss_qvalue"]
         if self.learn_alpha:
