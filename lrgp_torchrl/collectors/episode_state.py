@@ -89,16 +89,19 @@ class EpisodeState:
     def record_step(self, acting: torch.Tensor, rows: torch.Tensor, obs: torch.Tensor,
                     achieved_goal: torch.Tensor, forward: torch.Tensor | None = None) -> None:
         """One low-level action in the envs of ``acting``, which reached ``obs`` / ``achieved_goal``
-        (``forward``: which of those actions were forward moves)."""
-        step = acting.long()
-        self.steps = self.steps + step
-        self.run_len = self.run_len + step
+        (``forward``: which of those actions were forward moves).
+
+        Envs not ``acting`` must not be in a run (the collector's case: an env acts exactly when its
+        episode and a run are in progress): their rows are written too, into the slot of their
+        last run's end, which no one reads before their next run starts (one write per tensor
+        instead of a read, a select and a write)."""
+        self.steps = self.steps + acting  # long + bool
+        self.run_len = self.run_len + acting
         if forward is not None:
-            self.run_forward = self.run_forward + (acting & forward).long()
+            self.run_forward = self.run_forward + (acting & forward)
         idx = self.run_len.clamp(max=self.run_obs.shape[1] - 1)
-        a = acting.unsqueeze(-1)
-        self.run_obs[rows, idx] = torch.where(a, obs, self.run_obs[rows, idx])
-        self.run_ag[rows, idx] = torch.where(a, achieved_goal, self.run_ag[rows, idx])
+        self.run_obs[rows, idx] = obs
+        self.run_ag[rows, idx] = achieved_goal
 
     def end_runs(self, run_end: torch.Tensor, reached: torch.Tensor, keep: torch.Tensor, rows: torch.Tensor,
                  obs: torch.Tensor, achieved_goal: torch.Tensor) -> None:

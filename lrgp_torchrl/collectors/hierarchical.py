@@ -341,13 +341,14 @@ class HierarchicalCollector(BaseCollector):
         failed = torch.zeros_like(s.alive)
         with self.timer("decide"):
             failed = self._decide(failed)
-        step = self._act(s.alive & s.in_run & ~failed)
+        step = self._act(s.alive & s.in_run)  # (no failed env is in a run: it failed asking for one)
         acting, nxt = step.acting, step.next
         env_terminated = nxt["terminated"].squeeze(-1) & acting
         env_truncated = nxt["truncated"].squeeze(-1) & acting
+        env_ended = env_terminated | env_truncated
         if self.train:
             self.env_steps += int(acting.sum())
-        stuck = self._advance_runs(step, env_terminated | env_truncated)
+        stuck = self._advance_runs(step, env_ended)
         if self.train and self.visited_goals is not None:
             self.visited_goals.add(nxt["achieved_goal"], check=False, mask=acting)
 
@@ -356,7 +357,7 @@ class HierarchicalCollector(BaseCollector):
         # third-party env's failure state, ends the episode as a failure)
         reached_final = self.goal_achieved(nxt["achieved_goal"], nxt["desired_goal"])
         success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
-        ended = (s.alive & failed) | success | env_truncated | env_terminated | stuck
+        ended = failed | success | env_ended | stuck  # (failed envs are live ones: _decide)
         if self.train:
             with self.timer("her"):
                 self._write_low(self._low_transition(step, env_truncated), acting, ended)
@@ -418,7 +419,7 @@ class HierarchicalCollector(BaseCollector):
         return {
             "observation": step.obs, "achieved_goal": step.ag, "desired_goal": step.top, "action": step.action,
             ("next", "observation"): nxt["observation"], ("next", "achieved_goal"): nxt["achieved_goal"],
-            ("next", "desired_goal"): step.top, ("next", "reward"): reached.float() - 1.0,
+            ("next", "desired_goal"): step.top, ("next", "reward"): torch.where(reached, 0.0, -1.0),
             ("next", "terminated"): reached, ("next", "truncated"): truncated, ("next", "done"): reached | truncated,
         }
 

@@ -217,7 +217,9 @@ class HindsightExperienceReplay:
         self._n_envs = batch_size[0] if len(batch_size) else 1
         self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
         self._env_rows = torch.arange(self._n_envs, device=self.device)
-        self._episodes: torch.Tensor | None = None  # packed [B, L, F], allocated from the first step
+        # packed [B, L + 1, F], allocated from the first step: slots 0..L-1 hold an episode's
+        # steps, slot L is a spare that a step of an env that did not act may land in (_write_one)
+        self._episodes: torch.Tensor | None = None
         self._keys: set | None = None
 
     # --- writing ---------------------------------------------------------------------------------
@@ -282,17 +284,17 @@ class HindsightExperienceReplay:
             return self.add(step, episode_end=episode_end, valid=valid)
         if leaves.keys() != self._keys:
             self._check_keys(set(leaves.keys()))
-        parts = []
-        for key, shape, _, _, n in self._layout:
-            value = leaves[key]
-            if value.shape[1:] != shape or value.shape[0] != B:
-                raise ValueError(f"HindsightExperienceReplay.add_step: {key!r} has shape {list(value.shape)}, "
-                                 f"expected {[B, *shape]}")
-            parts.append(value if value.dim() == 2 else value.reshape(B, n))
+        values = [leaves[key] for key in self._layout_keys]
+        if [v.shape for v in values] != self._step_shapes:  # one comparison; the loop only to name the entry
+            for (key, shape, *_), value in zip(self._layout, values):
+                if value.shape != (B, *shape):
+                    raise ValueError(f"HindsightExperienceReplay.add_step: {key!r} has shape {list(value.shape)}, "
+                                     f"expected {[B, *shape]}")
+        parts = [v if flat else v.reshape(B, -1) for v, flat in zip(values, self._step_flat)]
         packed = torch.cat(parts, -1, out=torch.empty(B, self._width, dtype=torch.float64, device=self.device))
         return self._write_one(packed, episode_end, valid)
 
-    # Pending episodes are one packed float64 tensor [B, L, F] (every leaf flattened side by side;
+    # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by side;
     # exact for the floats, ints and bools of a transition): writing a step is then a single
     # indexing op instead of one per TensorDict leaf, which dominated the per-step cost.
     def _set_layout(self, step: TensorDictBase):
@@ -304,6 +306,10 @@ class HindsightExperienceReplay:
             offset += shape.numel()
         self._layout, self._width = layout, offset
         self._keys = {k for k, *_ in layout}
+        # add_step's view of the layout: the keys in order, a step's shapes, which leaves are [B, n] already
+        self._layout_keys = [k for k, *_ in layout]
+        self._step_shapes = [torch.Size([self._n_envs, *shape]) for _, shape, *_ in layout]
+        self._step_flat = [len(shape) == 1 for _, shape, *_ in layout]
 
     def _pack(self, step: TensorDictBase) -> torch.Tensor:
         lead = step.batch_size
@@ -322,7 +328,7 @@ class HindsightExperienceReplay:
         """Allocate the pending buffer from the first step; later steps must have the same entries."""
         if self._episodes is None:
             self._set_layout(step)
-            self._episodes = torch.zeros(step.batch_size[0], self.max_episode_steps, self._width,
+            self._episodes = torch.zeros(step.batch_size[0], self.max_episode_steps + 1, self._width,
                                          dtype=torch.float64, device=self.device)
             return
         self._check_keys(set(step.keys(include_nested=True, leaves_only=True)))
@@ -363,7 +369,7 @@ class HindsightExperienceReplay:
             episode = first_episode.unsqueeze(-1) + ends_before
             # each finished episode starts from a copy of its env's pending row (the prefix written
             # by earlier adds, for the first one ending in this chunk); this chunk's steps go on top
-            done_episodes = self._episodes[env.repeat_interleave(n_ends)]
+            done_episodes = self._episodes[env.repeat_interleave(n_ends), :L]
             write = finished & valid
             done_episodes[episode[write], pos[write]] = packed[write]
             done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
@@ -375,21 +381,26 @@ class HindsightExperienceReplay:
                            self.n_relabel, self.generator)
 
     def _write_one(self, packed: torch.Tensor, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
-        """The one-step case (a collector tick) without boolean indexing: one gather/scatter to
-        append, and the episode expansion only when some episode ends."""
+        """The one-step case (a collector tick) without boolean indexing: one indexed write to
+        append, and the episode expansion only when some episode ends.
+
+        Every env's step is written at its episode's next free slot, whether it is ``valid`` or
+        not: an invalid step's row lands where that env's next valid step will be written (or in
+        the spare slot L of a full episode) and is never read, since only the first ``lengths``
+        steps of an episode are. That makes the append one write, not a read, a select and a
+        write (at B = 1 each of those costs as much as the copy itself)."""
         L = self.max_episode_steps
-        env = self._env_rows
-        if bool((valid & (self.lengths >= L)).any()):
-            b = int((valid & (self.lengths >= L)).nonzero()[0])
+        self._episodes[self._env_rows, self.lengths] = packed
+        lengths = self.lengths + valid  # long + bool: the valid envs' episodes grow by one step
+        if int(lengths.max()) > L:
+            b = int((lengths > L).nonzero()[0])
             raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
                              f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
-        pos = self.lengths.clamp(max=L - 1)
-        self._episodes[env, pos] = torch.where(valid.unsqueeze(-1), packed, self._episodes[env, pos])
-        self.lengths = self.lengths + valid.long()
+        self.lengths = lengths
         if not bool(end.any()):
             return self._empty()
         done_lengths = self.lengths[end]
-        done_episodes = self._episodes[end]
+        done_episodes = self._episodes[end, :L]
         self.lengths = torch.where(end, 0, self.lengths)
         return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
                            self.n_relabel, self.generator)
@@ -399,7 +410,7 @@ class HindsightExperienceReplay:
         (returned on most steps: a clone per step cost a quarter of a step's time)."""
         if getattr(self, "_empty_td", None) is None:
             none = torch.zeros(0, dtype=torch.long, device=self.device)
-            self._empty_td = her_relabel(self._unpack(self._episodes[:0]), none, self.goal_achieved,
+            self._empty_td = her_relabel(self._unpack(self._episodes[:0, :self.max_episode_steps]), none, self.goal_achieved,
                                          self.strategy, self.n_relabel, self.generator).lock_()
         return self._empty_td
 
@@ -408,7 +419,7 @@ class HindsightExperienceReplay:
         """Pending episodes, their lengths and the generator state (plain tensors and dicts, so
         ``torch.load(weights_only=True)`` reads it)."""
         return {
-            "episodes": None if self._episodes is None else self._unpack(self._episodes).to_dict(),
+            "episodes": None if self._episodes is None else self._unpack(self._episodes[:, :self.max_episode_steps]).to_dict(),
             "lengths": self.lengths.clone(),
             "generator": self.generator.get_state(),
             "max_episode_steps": self.max_episode_steps,
@@ -428,7 +439,8 @@ class HindsightExperienceReplay:
         else:
             td = TensorDict(episodes, batch_size=[self._n_envs, self.max_episode_steps], device=self.device)
             self._set_layout(td)
-            self._episodes = self._pack(td)
+            packed = self._pack(td)
+            self._episodes = torch.cat([packed, torch.zeros_like(packed[:, :1])], 1)  # and the spare slot
         self.lengths = lengths.clone()
         self.generator.set_state(state_dict["generator"])
 

@@ -150,9 +150,12 @@ class SimpleMiniGridEnv(GoalEnv):
         self._steps = self._steps + 1
         reached = (pos == self._goal).all(-1, keepdim=True)
         truncated = (self._steps >= self.max_episode_steps).unsqueeze(-1) & ~reached
-        return TensorDict(
-            observation=self._state.clone(), achieved_goal=pos.clone(), desired_goal=self._goal.clone(),
-            reward=reached.float() - 1.0, terminated=reached, truncated=truncated, done=reached | truncated,
+        # every entry is built here with the env's batch size and device: skip TensorDict's checks
+        # of them (a third of a B = 1 step's own time), as torchrl's envs do on their hot paths
+        return TensorDict._new_unsafe(
+            dict(observation=self._state.clone(), achieved_goal=pos.clone(), desired_goal=self._goal.clone(),
+                 reward=torch.where(reached, 0.0, -1.0), terminated=reached, truncated=truncated,
+                 done=reached | truncated),
             batch_size=self.batch_size, device=self.device,
         )
 

@@ -233,8 +233,9 @@ class FusedDDQN:
         greedy = q.argmax(-1)
         action = greedy
         if explore and eps is not None:
-            explore_mask = torch.rand(greedy.shape, device=eps.device) < eps
-            uniform = torch.randint(0, self.n_actions, greedy.shape, device=greedy.device)
+            # sizes as ints, not a torch.Size: the same draws, parsed in a third of the time
+            explore_mask = torch.rand(*greedy.shape, device=eps.device) < eps
+            uniform = torch.randint(0, self.n_actions, (*greedy.shape,), device=greedy.device)
             action = torch.where(explore_mask, uniform, greedy)
         return {"action": action, "action_value": q, "chosen_action_value": q.gather(-1, greedy.unsqueeze(-1))}
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 __all__ = ["PhaseTimer"]
+
+_NO_TIMING = nullcontext()
 
 
 class PhaseTimer:
@@ -15,11 +17,13 @@ class PhaseTimer:
         self.totals: dict[str, float] = defaultdict(float)
         self.counts: dict[str, int] = defaultdict(int)
 
-    @contextmanager
     def __call__(self, phase: str):
-        if not self.enabled:
-            yield
-            return
+        """A context that adds its wall time to ``phase``; disabled, one shared no-op context (the
+        collector enters a few per tick: a generator-based context each time cost a few us)."""
+        return self._timed(phase) if self.enabled else _NO_TIMING
+
+    @contextmanager
+    def _timed(self, phase: str):
         t = time.perf_counter()
         try:
             yield
