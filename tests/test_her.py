@@ -472,3 +472,31 @@ def test_steps_of_envs_that_did_not_act_are_not_appended():
     assert out.batch_size[0] == 2 and (out["achieved_goal"][:, 1] == 0).all()
     assert (out["achieved_goal"][:, 0] == 0).all()
     assert her.lengths.tolist() == [0, 2]
+
+
+def test_a_step_that_did_not_act_leaves_a_full_episode_intact():
+    """An env's invalid step is written where its next step would go; with its episode already
+    max_episode_steps long that is the spare slot, never a step of the episode."""
+    same = lambda a, b: (a == b).all(-1)  # noqa: E731
+
+    def step(t):
+        g = torch.tensor([[float(t), 0.0], [float(t), 1.0]])
+        nxt = TensorDict(achieved_goal=g + 1, desired_goal=torch.zeros(2, 2), reward=torch.zeros(2, 1),
+                         terminated=torch.zeros(2, 1, dtype=torch.bool), truncated=torch.zeros(2, 1, dtype=torch.bool),
+                         done=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2])
+        return TensorDict(achieved_goal=g, desired_goal=torch.zeros(2, 2), next=nxt, batch_size=[2])
+
+    her = HindsightExperienceReplay(same, 2, 3, n_relabel=1, generator=torch.Generator().manual_seed(0))
+    leaves = lambda t: {k: step(t).get(k) for k in step(t).keys(include_nested=True, leaves_only=True)}  # noqa: E731
+    no, env0 = torch.tensor([False, False]), torch.tensor([True, False])
+    for t in range(3):
+        assert her.add_step(leaves(t), episode_end=no, valid=torch.tensor([True, True])).batch_size[0] == 0
+    assert her.lengths.tolist() == [3, 3]
+    assert her.add_step(leaves(7), episode_end=no, valid=no).batch_size[0] == 0  # both full: the spare slot
+    with pytest.raises(ValueError, match="env 1.*max_episode_steps=3"):  # a fourth step of env 1
+        her.add_step(leaves(7), episode_end=no, valid=torch.tensor([False, True]))
+    assert her.lengths.tolist() == [3, 3]
+    out = her.add_step(leaves(8), episode_end=env0, valid=no)  # env 0 ends on a step it did not take
+    originals = out[~out["relabelled"]]
+    assert originals["achieved_goal"].tolist() == [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
+    assert her.lengths.tolist() == [0, 3]
