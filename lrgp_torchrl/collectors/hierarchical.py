@@ -250,15 +250,16 @@ class HierarchicalCollector(BaseCollector):
 
     # ------------------------------------------------------------------------------------------
     # 1. decide
-    def _decide(self, failed: torch.Tensor):
+    def _decide(self) -> torch.Tensor:
         """Proposals until every live env has a reachable top goal (a run starts) or has used its
-        Hh proposals (``failed``); penalised proposals become high-level transitions."""
+        Hh proposals (returned: ``failed``); penalised proposals become high-level transitions."""
         s, td = self.state, self._td
         obs, ag = td["observation"], td["achieved_goal"]
         eps = self.epsilon if self.train else 0.0
         penalties = []
+        failed = torch.zeros_like(s.alive)
+        need = s.alive & ~s.in_run  # live envs without a run; each round some start one or fail
         for _ in range(self.high_horizon + 2):
-            need = s.alive & ~s.in_run & ~failed
             if not bool(need.any()):
                 break
             top = self.stack.top()
@@ -271,6 +272,7 @@ class HierarchicalCollector(BaseCollector):
             over = ask & (s.proposals > self.high_horizon)
             failed |= over
             ask = ask & ~over
+            need = ask  # the envs that ask again next round (about their new top goal, or after a penalty)
             if not bool(ask.any()):
                 continue
             high_td = TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1])
@@ -296,6 +298,7 @@ class HierarchicalCollector(BaseCollector):
                 vouched = self.reachability.query(td[self._reach_key], goal, epsilon=0.0, generator=self.generator)
                 push = push & vouched
                 self._start_runs(ask & ~push)
+                need = push
             elif not self.train:
                 s.noise = torch.where(ask, bad if self.test_retry == "penalised" else ~allowed, s.noise)
             if self.train and self.high_buffer is not None and bool(bad.any()):
@@ -338,9 +341,8 @@ class HierarchicalCollector(BaseCollector):
         """Decide, act and bookkeep once (module docstring); the statistics of the episodes that
         ended in this tick, or None."""
         s = self.state
-        failed = torch.zeros_like(s.alive)
         with self.timer("decide"):
-            failed = self._decide(failed)
+            failed = self._decide()
         step = self._act(s.alive & s.in_run)  # (no failed env is in a run: it failed asking for one)
         acting, nxt = step.acting, step.next
         env_terminated = nxt["terminated"].squeeze(-1) & acting

@@ -187,16 +187,22 @@ class TabularReachability:
         joint grid: the state's cell index times the goal cells, plus the goal's)."""
         return ((pairs - self._joint_low).long() * self._joint_strides).sum(-1)
 
+    def _on_cells(self, pairs: torch.Tensor) -> torch.Tensor:
+        """Whether concatenated (state, goal) points ``[P, ds + dg]`` lie on the joint grid's cells."""
+        return ((pairs == torch.floor(pairs)) & (pairs >= self._joint_low) & (pairs <= self._joint_high)).all(-1)
+
     def add(self, states: torch.Tensor, goals: torch.Tensor):
         """Store reachable pairs ``states [P, ds]``, ``goals [P, dg]`` (e.g. from
         :func:`run_reachable_pairs`)."""
         _check_pairs(states, goals, self.state_space.dim, self.goal_space.dim)
         states, goals = states.to(self.device), goals.to(self.device)
         if self.discrete:
-            for name, space, x in (("states", self.state_space, states), ("goals", self.goal_space, goals)):
-                if not bool(in_space(space, x).all()):
-                    raise ValueError(f"{name} must be integer points of their discrete space")
-            self._table.add(self._keys(torch.cat([states, goals], -1)))
+            x = torch.cat([states, goals], -1)
+            if not bool(self._on_cells(x).all()):  # one check of the joint points; the error names the part
+                for name, space, part in (("states", self.state_space, states), ("goals", self.goal_space, goals)):
+                    if not bool(in_space(space, part).all()):
+                        raise ValueError(f"{name} must be integer points of their discrete space")
+            self._table.add(self._keys(x))
         else:
             self._table.add(torch.cat([states, goals], -1))
 
@@ -217,7 +223,7 @@ class TabularReachability:
         states, goals = states.to(self.device), goals.to(self.device)
         if self.discrete:
             x = torch.cat([states, goals], -1)
-            valid = ((x == torch.floor(x)) & (x >= self._joint_low) & (x <= self._joint_high)).all(-1)
+            valid = self._on_cells(x)
             found = self._table.contains_valid(torch.where(valid, self._keys(x), 0)) & valid
         else:
             found = self._table.contains(torch.cat([states, goals], -1))
