@@ -77,6 +77,8 @@ class _Step(NamedTuple):
     ag: torch.Tensor
     action: torch.Tensor
     next: TensorDictBase      # the env's answer: observation, achieved_goal, desired_goal, terminated, truncated
+    next_obs: torch.Tensor    # its entries that the bookkeeping reads, looked up once
+    next_ag: torch.Tensor
     reached: torch.Tensor     # acting envs whose next state achieves their top goal
 
 
@@ -332,8 +334,9 @@ class HierarchicalCollector(BaseCollector):
             low_td = self.low.act(TensorDict(observation=obs, desired_goal=top, batch_size=[B]), explore=self.train)
             action = low_td["action"]
             nxt = self._env_step(TensorDict(action=action, batch_size=[B], device=self.device))
-        reached = self.goal_achieved(nxt["achieved_goal"], top) & acting
-        return _Step(acting, top, obs, ag, action, nxt, reached)
+        next_ag = nxt["achieved_goal"]
+        reached = self.goal_achieved(next_ag, top) & acting
+        return _Step(acting, top, obs, ag, action, nxt, nxt["observation"], next_ag, reached)
 
     # ------------------------------------------------------------------------------------------
     # 3. bookkeep
@@ -352,12 +355,12 @@ class HierarchicalCollector(BaseCollector):
             self.env_steps += int(acting.sum())
         stuck = self._advance_runs(step, env_ended)
         if self.train and self.visited_goals is not None:
-            self.visited_goals.add(nxt["achieved_goal"], check=False, mask=acting)
+            self.visited_goals.add(step.next_ag, check=False, mask=acting)
 
         # success: an empty stack, or the env ending the episode on its own goal, reached in passing
         # during a run towards a subgoal (an env that terminates for another reason, e.g. a
         # third-party env's failure state, ends the episode as a failure)
-        reached_final = self.goal_achieved(nxt["achieved_goal"], nxt["desired_goal"])
+        reached_final = self.goal_achieved(step.next_ag, nxt["desired_goal"])
         success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
         ended = failed | success | env_ended | stuck  # (failed envs are live ones: _decide)
         if self.train:
@@ -372,8 +375,8 @@ class HierarchicalCollector(BaseCollector):
         """Record the step in each run; end the runs that reached their goal, hit the run limit or
         the env's end: their reachable pairs, endpoints and pops. Returns the evaluation envs whose
         run ended where it started (``stuck``: the episode fails)."""
-        s, acting, nxt = self.state, step.acting, step.next
-        next_obs, next_ag = nxt["observation"], nxt["achieved_goal"]
+        s, acting = self.state, step.acting
+        next_obs, next_ag = step.next_obs, step.next_ag
         forward = step.action == self.env.forward_action if self.run_limit == "forward" else None
         s.record_step(acting, self._rows, next_obs, next_ag, forward)
         if self.run_limit == "forward":
@@ -416,11 +419,10 @@ class HierarchicalCollector(BaseCollector):
         TensorDict, nested keys as tuples; HER appends them without a TensorDict, see
         :meth:`~lrgp_torchrl.data.HindsightExperienceReplay.add_step`): its goal is the subgoal
         it pursued, with reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1)."""
-        nxt = step.next
         reached, truncated = step.reached.unsqueeze(-1), env_truncated.unsqueeze(-1)
         return {
             "observation": step.obs, "achieved_goal": step.ag, "desired_goal": step.top, "action": step.action,
-            ("next", "observation"): nxt["observation"], ("next", "achieved_goal"): nxt["achieved_goal"],
+            ("next", "observation"): step.next_obs, ("next", "achieved_goal"): step.next_ag,
             ("next", "desired_goal"): step.top, ("next", "reward"): torch.where(reached, 0.0, -1.0),
             ("next", "terminated"): reached, ("next", "truncated"): truncated, ("next", "done"): reached | truncated,
         }
