@@ -44,6 +44,7 @@ class Space:
         self.high = torch.as_tensor(self.high, dtype=torch.float32).flatten()
         if self.low.shape != self.high.shape:
             raise ValueError(f"low {tuple(self.low.shape)} and high {tuple(self.high.shape)} differ in shape")
+        self._dim = self.low.numel()  # an int: dim is read by every check of every look-up
         if not self.discrete:
             if self.tolerance is None:
                 raise ValueError("a continuous Space needs a tolerance per dimension")
@@ -57,7 +58,7 @@ class Space:
 
     @property
     def dim(self) -> int:
-        return self.low.numel()
+        return self._dim
 
     @property
     def cells(self) -> tuple[int, ...]:
