@@ -294,8 +294,8 @@ class HindsightExperienceReplay:
         packed = torch.cat(parts, -1, out=torch.empty(B, self._width, dtype=torch.float64, device=self.device))
         return self._write_one(packed, episode_end, valid)
 
-    # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by side;
-    # exact for the floats, ints and bools of a transition): writing a step is then a single
+    # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by
+    # side; exact for the floats, ints and bools of a transition): writing a step is then a single
     # indexing op instead of one per TensorDict leaf, which dominated the per-step cost.
     def _set_layout(self, step: TensorDictBase):
         layout, offset = [], 0
@@ -410,8 +410,9 @@ class HindsightExperienceReplay:
         (returned on most steps: a clone per step cost a quarter of a step's time)."""
         if getattr(self, "_empty_td", None) is None:
             none = torch.zeros(0, dtype=torch.long, device=self.device)
-            self._empty_td = her_relabel(self._unpack(self._episodes[:0, :self.max_episode_steps]), none, self.goal_achieved,
-                                         self.strategy, self.n_relabel, self.generator).lock_()
+            no_episodes = self._unpack(self._episodes[:0, :self.max_episode_steps])
+            self._empty_td = her_relabel(no_episodes, none, self.goal_achieved, self.strategy, self.n_relabel,
+                                         self.generator).lock_()
         return self._empty_td
 
     # --- checkpoints -----------------------------------------------------------------------------
@@ -419,7 +420,8 @@ class HindsightExperienceReplay:
         """Pending episodes, their lengths and the generator state (plain tensors and dicts, so
         ``torch.load(weights_only=True)`` reads it)."""
         return {
-            "episodes": None if self._episodes is None else self._unpack(self._episodes[:, :self.max_episode_steps]).to_dict(),
+            "episodes": (None if self._episodes is None  # the steps' slots, not the spare one
+                         else self._unpack(self._episodes[:, :self.max_episode_steps]).to_dict()),
             "lengths": self.lengths.clone(),
             "generator": self.generator.get_state(),
             "max_episode_steps": self.max_episode_steps,

@@ -30,10 +30,9 @@ def epsilon_greedy(result: torch.Tensor, epsilon: float, generator: torch.Genera
     if epsilon == 0.0 or result.numel() == 0:
         return result
     device = generator.device if generator is not None else result.device
-    # the size as ints (a torch.Size parses in twice the time; the same draws)
-    shape = result.shape
-    u = torch.rand(*shape, generator=generator, device=device) if shape else torch.rand((), generator=generator, device=device)
-    u = u.to(result.device)
+    # the size as ints where it has any (a torch.Size parses in twice the time; the same draws)
+    size = tuple(result.shape) or ((),)
+    u = torch.rand(*size, generator=generator, device=device).to(result.device)
     return result | (u < epsilon)
 
 
