@@ -646,3 +646,51 @@ def test_low_level_her_comes_from_the_low_buffer():
         HierarchicalCollector(make_env("minigrid_empty", batch_size=(3,), size=5, seed=0), reach_goal,
                               OracleLow(env), ConstReach(True), None, low_horizon=4, high_horizon=5,
                               low_buffer=low_buffer, high_buffer=high_rb(), seed=0)
+
+
+class CoinReach(ConstReach):
+    """Reachable or not by a fair coin, per query."""
+
+    def __init__(self, seed):
+        super().__init__(None)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def query(self, states, goals, epsilon=0.0, generator=None):
+        return torch.rand(states.shape[0], generator=self.gen) < 0.5
+
+
+@pytest.mark.parametrize("train, test_retry", [(True, "not_allowed"), (False, "not_allowed"), (False, "direct")])
+def test_envs_that_do_not_act_are_never_in_a_live_run(train, test_retry):
+    """EpisodeState.record_step writes every env's row and HER's append every env's step (cheaper
+    than masked writes); that is sound because an env that does not act in a tick is never in a run
+    of a live episode. Random proposals and a coin for reachability exercise every path."""
+    env = make_env("minigrid_fourrooms", batch_size=(6,), size=7, seed=3)
+    cells = env.free_cells
+    gen = torch.Generator().manual_seed(1)
+    high = ScriptedHigh(lambda obs, g: cells[torch.randint(len(cells), (obs.shape[0],), generator=gen)])
+    c = HierarchicalCollector(env, high, OracleLow(env), CoinReach(2), None, low_horizon=3, high_horizon=3,
+                              train=train, low_buffer=rb() if train else None, high_buffer=high_rb() if train else None,
+                              seed=0, test_retry=test_retry)
+    idle = []  # per checked tick: how many envs did not act
+    init_state = c._init_state
+
+    def init_and_watch():  # each (re)initialisation makes a new EpisodeState: watch its record_step
+        init_state()
+        record = c.state.record_step
+
+        def watched(acting, *args, **kwargs):
+            s = c.state
+            assert not (s.alive & s.in_run & ~acting).any()
+            idle.append(int((~acting).sum()))
+            return record(acting, *args, **kwargs)
+        c.state.record_step = watched
+
+    c._init_state = init_and_watch
+    if train:
+        c._init_state()
+        for _ in range(400):
+            c._tick()
+        assert c.episodes > 20 and len(idle) == 400
+    else:
+        c.rollout_episodes()
+    assert sum(idle) > 0  # ticks in which some envs did not act were among those checked
