@@ -451,6 +451,15 @@ def test_collector_unbatched_env():
     check_rewards(stored)
 
 
+def two_env_step(t: int) -> TensorDict:
+    """Step t of two envs without an episode end: env e's achieved goal is (t, e), its next one (t + 1, e + 1)."""
+    g = torch.tensor([[float(t), 0.0], [float(t), 1.0]])
+    flag = torch.zeros(2, 1, dtype=torch.bool)
+    nxt = TensorDict(achieved_goal=g + 1, desired_goal=torch.zeros(2, 2), reward=torch.zeros(2, 1),
+                     terminated=flag, truncated=flag.clone(), done=flag.clone(), batch_size=[2])
+    return TensorDict(achieved_goal=g, desired_goal=torch.zeros(2, 2), next=nxt, batch_size=[2])
+
+
 def test_steps_of_envs_that_did_not_act_are_not_appended():
     """``valid=False`` (a hierarchical episode that ended on a proposal) ends the episode without
     appending that env's step."""
@@ -458,16 +467,9 @@ def test_steps_of_envs_that_did_not_act_are_not_appended():
 
     same = lambda a, b: (a == b).all(-1)  # noqa: E731
 
-    def step(t):
-        g = torch.tensor([[float(t), 0.0], [float(t), 1.0]])
-        nxt = TensorDict(achieved_goal=g + 1, desired_goal=torch.zeros(2, 2), reward=torch.zeros(2, 1),
-                         terminated=torch.zeros(2, 1, dtype=torch.bool), truncated=torch.zeros(2, 1, dtype=torch.bool),
-                         done=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2])
-        return TensorDict(achieved_goal=g, desired_goal=torch.zeros(2, 2), next=nxt, batch_size=[2])
-
     her = HindsightExperienceReplay(same, 2, 10, n_relabel=1, generator=torch.Generator().manual_seed(0))
-    assert her.add(step(0), episode_end=torch.tensor([False, False])).batch_size[0] == 0
-    out = her.add(step(1), episode_end=torch.tensor([True, False]), valid=torch.tensor([False, True]))
+    assert her.add(two_env_step(0), episode_end=torch.tensor([False, False])).batch_size[0] == 0
+    out = her.add(two_env_step(1), episode_end=torch.tensor([True, False]), valid=torch.tensor([False, True]))
     # env 0's episode holds only its first step (its second was not valid)
     assert out.batch_size[0] == 2 and (out["achieved_goal"][:, 1] == 0).all()
     assert (out["achieved_goal"][:, 0] == 0).all()
@@ -479,15 +481,8 @@ def test_a_step_that_did_not_act_leaves_a_full_episode_intact():
     max_episode_steps long that is the spare slot, never a step of the episode."""
     same = lambda a, b: (a == b).all(-1)  # noqa: E731
 
-    def step(t):
-        g = torch.tensor([[float(t), 0.0], [float(t), 1.0]])
-        nxt = TensorDict(achieved_goal=g + 1, desired_goal=torch.zeros(2, 2), reward=torch.zeros(2, 1),
-                         terminated=torch.zeros(2, 1, dtype=torch.bool), truncated=torch.zeros(2, 1, dtype=torch.bool),
-                         done=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2])
-        return TensorDict(achieved_goal=g, desired_goal=torch.zeros(2, 2), next=nxt, batch_size=[2])
-
     her = HindsightExperienceReplay(same, 2, 3, n_relabel=1, generator=torch.Generator().manual_seed(0))
-    leaves = lambda t: {k: step(t).get(k) for k in step(t).keys(include_nested=True, leaves_only=True)}  # noqa: E731
+    leaves = lambda t: dict(two_env_step(t).items(include_nested=True, leaves_only=True))  # noqa: E731
     no, env0 = torch.tensor([False, False]), torch.tensor([True, False])
     for t in range(3):
         assert her.add_step(leaves(t), episode_end=no, valid=torch.tensor([True, True])).batch_size[0] == 0
