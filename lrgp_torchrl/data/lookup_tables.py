@@ -13,7 +13,7 @@ import torch
 
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
 
-__all__ = ["CellTable", "ToleranceTable", "epsilon_greedy", "check_points", "in_space", "DENSE_MAX_KEYS", "BACKENDS"]
+__all__ = ["CellTable", "ToleranceTable", "epsilon_greedy", "check_points", "in_space", "on_cells", "DENSE_MAX_KEYS", "BACKENDS"]
 
 DENSE_MAX_KEYS = 1 << 24
 """:class:`CellTable` uses a dense bool table (one byte per key) up to this many keys."""
@@ -44,10 +44,14 @@ def check_points(x: torch.Tensor, dim: int, name: str) -> torch.Tensor:
     return x
 
 
+def on_cells(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Whether points ``[N, d]`` are integer points of the box ``[low, high]`` (``[N]`` bool)."""
+    return ((x == torch.floor(x)) & (x >= low) & (x <= high)).all(-1)
+
+
 def in_space(space: Space, x: torch.Tensor) -> torch.Tensor:
     """Whether integer points lie on the cells of a discrete space (``[N]`` bool)."""
-    low, high = space.low.to(x.device), space.high.to(x.device)
-    return ((x == torch.floor(x)) & (x >= low) & (x <= high)).all(-1)
+    return on_cells(x, space.low.to(x.device), space.high.to(x.device))
 
 
 def _unique_in_order(keys: torch.Tensor) -> torch.Tensor:

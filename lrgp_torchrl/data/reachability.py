@@ -35,7 +35,8 @@ from torch import nn
 from lrgp_torchrl.envs.goal_space import Space
 
 from ._checks import check_counts
-from .lookup_tables import BACKENDS, DENSE_MAX_KEYS, CellTable, ToleranceTable, check_points, epsilon_greedy, in_space
+from .lookup_tables import (BACKENDS, DENSE_MAX_KEYS, CellTable, ToleranceTable, check_points, epsilon_greedy,
+                            in_space, on_cells)
 
 __all__ = [
     "Reachability",
@@ -187,10 +188,6 @@ class TabularReachability:
         joint grid: the state's cell index times the goal cells, plus the goal's)."""
         return ((pairs - self._joint_low).long() * self._joint_strides).sum(-1)
 
-    def _on_cells(self, pairs: torch.Tensor) -> torch.Tensor:
-        """Whether concatenated (state, goal) points ``[P, ds + dg]`` lie on the joint grid's cells."""
-        return ((pairs == torch.floor(pairs)) & (pairs >= self._joint_low) & (pairs <= self._joint_high)).all(-1)
-
     def add(self, states: torch.Tensor, goals: torch.Tensor):
         """Store reachable pairs ``states [P, ds]``, ``goals [P, dg]`` (e.g. from
         :func:`run_reachable_pairs`)."""
@@ -198,7 +195,8 @@ class TabularReachability:
         states, goals = states.to(self.device), goals.to(self.device)
         if self.discrete:
             x = torch.cat([states, goals], -1)
-            if not bool(self._on_cells(x).all()):  # one check of the joint points; the error names the part
+            # one check of the joint points; the per-part checks only to name the error
+            if not bool(on_cells(x, self._joint_low, self._joint_high).all()):
                 for name, space, part in (("states", self.state_space, states), ("goals", self.goal_space, goals)):
                     if not bool(in_space(space, part).all()):
                         raise ValueError(f"{name} must be integer points of their discrete space")
@@ -223,7 +221,7 @@ class TabularReachability:
         states, goals = states.to(self.device), goals.to(self.device)
         if self.discrete:
             x = torch.cat([states, goals], -1)
-            valid = self._on_cells(x)
+            valid = on_cells(x, self._joint_low, self._joint_high)
             found = self._table.contains_valid(torch.where(valid, self._keys(x), 0)) & valid
         else:
             found = self._table.contains(torch.cat([states, goals], -1))
