@@ -26,15 +26,22 @@ class GoalStack:
         self.depth = torch.zeros(batch, dtype=torch.long, device=device)
         self._rows = torch.arange(batch, device=device)
         self._slots = torch.arange(capacity, device=device)
+        # the top goal of each stack, kept up to date by reset, push and pop (read every tick, at
+        # B = 1 more often than the stack changes; replaced, never written in place)
+        self._top = torch.zeros(batch, goal_dim, device=device)
+
+    def _read_top(self) -> None:
+        self._top = self.goals[self._rows, (self.depth - 1).clamp(min=0)]
 
     def reset(self, goals: torch.Tensor, mask: torch.Tensor) -> None:
         """Start the stacks of the envs in ``mask`` anew with their episode goal."""
         self.goals[:, 0] = torch.where(mask.unsqueeze(-1), goals, self.goals[:, 0])
         self.depth = torch.where(mask, torch.ones_like(self.depth), self.depth)
+        self._top = torch.where(mask.unsqueeze(-1), goals, self._top)
 
     def top(self) -> torch.Tensor:
         """The goal on top of each stack (``[B, goal_dim]``; the bottom slot for an empty stack)."""
-        return self.goals[self._rows, (self.depth - 1).clamp(min=0)]
+        return self._top
 
     def push(self, goals: torch.Tensor, mask: torch.Tensor) -> None:
         """Push ``goals[b]`` onto stack b where ``mask[b]``."""
@@ -44,6 +51,7 @@ class GoalStack:
         current = self.goals[self._rows, slot]
         self.goals[self._rows, slot] = torch.where(mask.unsqueeze(-1), goals, current)
         self.depth = self.depth + mask.long()
+        self._top = torch.where(mask.unsqueeze(-1), goals, self._top)
 
     def pop_achieved(self, achieved_goal: torch.Tensor, goal_achieved: Callable, mask: torch.Tensor) -> torch.Tensor:
         """Pop, for each stack in ``mask``, every goal from the top down that ``achieved_goal[b]``
@@ -54,6 +62,7 @@ class GoalStack:
         hits_from_top = torch.gather(hit, 1, slot.clamp(min=0)) & (slot >= 0)
         popped = hits_from_top.long().cumprod(-1).sum(-1) * mask.long()
         self.depth = self.depth - popped
+        self._read_top()
         return popped
 
     def state_dict(self) -> dict:
@@ -62,3 +71,4 @@ class GoalStack:
     def load_state_dict(self, state: dict) -> None:
         self.goals.copy_(state["goals"])
         self.depth.copy_(state["depth"])
+        self._read_top()

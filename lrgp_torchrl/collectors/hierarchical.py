@@ -223,7 +223,8 @@ class HierarchicalCollector(BaseCollector):
         # Reachability.learns_from_negatives (lrgp_torchrl.data.reachability); minimal stand-ins may omit it
         self._uses_negatives = bool(getattr(reachability, "learns_from_negatives", False))
         self.episodes = 0
-        self.env_steps = 0
+        #: low-level actions of the training episodes that ended (``env_steps`` adds those in progress)
+        self._steps_done = 0
         self._td = None  # current observation tensordict of the env
         #: time per phase (decide, act, her, expansion, reachability), when enabled (benchmarks)
         self.timer = PhaseTimer(enabled=False)
@@ -232,6 +233,7 @@ class HierarchicalCollector(BaseCollector):
     # state
     def _init_state(self):
         env, B, dev = self.env, self.env.batch_size[0], self.device
+        self._steps_done = self.env_steps  # the steps of episodes in progress stay counted
         ds = env.observation_spec["observation"].shape[-1]
         dg = env.observation_spec["desired_goal"].shape[-1]
         run_capacity = self.low_horizon if self.run_limit == "actions" else 2 * self.low_horizon
@@ -254,12 +256,12 @@ class HierarchicalCollector(BaseCollector):
     # 1. decide
     def _decide(self) -> torch.Tensor:
         """Proposals until every live env has a reachable top goal (a run starts) or has used its
-        Hh proposals (returned: ``failed``); penalised proposals become high-level transitions."""
+        Hh proposals (returned: ``failed``, or None if none did); penalised proposals become
+        high-level transitions."""
         s, td = self.state, self._td
-        obs, ag = td["observation"], td["achieved_goal"]
         eps = self.epsilon if self.train else 0.0
         penalties = []
-        failed = torch.zeros_like(s.alive)
+        failed = None
         need = s.alive & ~s.in_run  # live envs without a run; each round some start one or fail
         for _ in range(self.high_horizon + 2):
             if not bool(need.any()):
@@ -272,11 +274,12 @@ class HierarchicalCollector(BaseCollector):
                 break
             s.proposals = s.proposals + ask.long()
             over = ask & (s.proposals > self.high_horizon)
-            failed |= over
+            failed = over if failed is None else failed | over
             ask = ask & ~over
             need = ask  # the envs that ask again next round (about their new top goal, or after a penalty)
             if not bool(ask.any()):
                 continue
+            obs, ag = td["observation"], td["achieved_goal"]
             high_td = TensorDict(observation=obs, desired_goal=top, batch_size=obs.shape[:1])
             goal = self.high.propose(high_td, explore=self.train)
             non_finite = ask & ~torch.isfinite(goal).all(-1)
@@ -351,8 +354,6 @@ class HierarchicalCollector(BaseCollector):
         env_terminated = nxt["terminated"].squeeze(-1) & acting
         env_truncated = nxt["truncated"].squeeze(-1) & acting
         env_ended = env_terminated | env_truncated
-        if self.train:
-            self.env_steps += int(acting.sum())
         stuck = self._advance_runs(step, env_ended)
         if self.train and self.visited_goals is not None:
             self.visited_goals.add(step.next_ag, check=False, mask=acting)
@@ -360,21 +361,31 @@ class HierarchicalCollector(BaseCollector):
         # success: an empty stack, or the env ending the episode on its own goal, reached in passing
         # during a run towards a subgoal (an env that terminates for another reason, e.g. a
         # third-party env's failure state, ends the episode as a failure)
-        reached_final = self.goal_achieved(step.next_ag, nxt["desired_goal"])
-        success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
-        ended = failed | success | env_ended | stuck  # (failed envs are live ones: _decide)
+        if bool(env_terminated.any()):
+            reached_final = self.goal_achieved(step.next_ag, nxt["desired_goal"])
+            success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
+        else:
+            success = acting & (self.stack.depth == 0)
+        ended = success | env_ended
+        for flags in (failed, stuck):  # (failed envs are live ones: _decide); None: no env
+            if flags is not None:
+                ended = ended | flags
         if self.train:
             with self.timer("her"):
                 self._write_low(self._low_transition(step, env_truncated), acting, ended)
-        self._td = nxt.select("observation", "achieved_goal", "desired_goal")
+        # the next observation, from the entries already at hand (one select costs more at B = 1)
+        self._td = TensorDict._new_unsafe(dict(observation=step.next_obs, achieved_goal=step.next_ag,
+                                               desired_goal=nxt["desired_goal"]), batch_size=nxt.batch_size,
+                                          device=nxt.device)
         if not bool(ended.any()):
             return None
         return self._end_episodes(ended, success, failed, stuck, env_truncated)
 
-    def _advance_runs(self, step: _Step, env_ended: torch.Tensor) -> torch.Tensor:
+    def _advance_runs(self, step: _Step, env_ended: torch.Tensor) -> torch.Tensor | None:
         """Record the step in each run; end the runs that reached their goal, hit the run limit or
         the env's end: their reachable pairs, endpoints and pops. Returns the evaluation envs whose
-        run ended where it started (``stuck``: the episode fails)."""
+        run ended where it started (``stuck``: the episode fails), or None where none can be (no
+        run ended, or training)."""
         s, acting = self.state, step.acting
         next_obs, next_ag = step.next_obs, step.next_ag
         forward = step.action == self.env.forward_action if self.run_limit == "forward" else None
@@ -384,9 +395,8 @@ class HierarchicalCollector(BaseCollector):
         else:
             limit = s.run_len >= self.low_horizon
         run_end = acting & (step.reached | limit | env_ended)
-        stuck = torch.zeros_like(run_end)
         if not bool(run_end.any()):
-            return stuck
+            return None
         # a run "moved" if its end state's goal differs from its start's. Runs that did not (on MiniGrid,
         # turns only) are not kept as endpoints, unlike the author's code, which keeps any change of
         # the full state: such an endpoint would teach the high level that proposing its own cell
@@ -399,6 +409,7 @@ class HierarchicalCollector(BaseCollector):
                 # not one cut short by the env's time limit or termination
                 self._learn_reachability(run_end, run_end & ~step.reached & limit, step.top)
         self.stack.pop_achieved(next_ag, self.goal_achieved, run_end)
+        stuck = None
         if not self.train:
             # a deterministic policy in a deterministic env repeats a run that ends where it
             # started, so the episode fails (the author's rule). On a discrete state space that
@@ -429,8 +440,10 @@ class HierarchicalCollector(BaseCollector):
 
     def _end_episodes(self, ended, success, failed, stuck, env_truncated) -> TensorDictBase:
         """Statistics of the episodes in ``ended``, their high-level expansion, and (training) a
-        reset of their envs in place."""
+        reset of their envs in place (``failed`` or ``stuck`` None: no env is)."""
         s = self.state
+        failed = torch.zeros_like(ended) if failed is None else failed
+        stuck = torch.zeros_like(ended) if stuck is None else stuck
         stats = TensorDict(
             # goal proposals made (at most Hh: the (Hh+1)-th "not reachable" answer ends the episode
             # without one), as the author logs them and thesis Figure 5.8a counts them
@@ -440,6 +453,7 @@ class HierarchicalCollector(BaseCollector):
             time_limit=env_truncated[ended] & ~success[ended], batch_size=[int(ended.sum())],
         )
         if self.train:
+            self._steps_done += int(stats["steps"].sum())
             with self.timer("expansion"):
                 self._expand_high(ended)
         self.episodes += stats.shape[0]
@@ -483,6 +497,16 @@ class HierarchicalCollector(BaseCollector):
         mask = torch.arange(length, device=self.device) <= s.n_endpoints[ended].unsqueeze(-1)
         self.high_buffer.extend(TensorDict(observation=s.end_obs[ended], achieved_goal=s.end_ag[ended], mask=mask,
                                            batch_size=[n_ended, length]))
+
+    @property
+    def env_steps(self) -> int:
+        """Low-level actions taken in training so far (the episodes that ended and those in
+        progress; 0 in evaluation mode). Counted from the episodes' step counters rather than once
+        per tick (a host read each tick at B = 1)."""
+        if self._td is None or not self.train:
+            return self._steps_done
+        s = self.state
+        return self._steps_done + int((s.steps * s.alive).sum())
 
     # ------------------------------------------------------------------------------------------
     # BaseCollector API
@@ -549,7 +573,7 @@ class HierarchicalCollector(BaseCollector):
         not restored and collection starts fresh ones (HER's pending steps of the old ones are
         dropped, as they would be continued by different env states), as the flat learner does:
         load the low buffer's state first."""
-        self.episodes, self.env_steps = state_dict["episodes"], state_dict["env_steps"]
+        self.episodes = state_dict["episodes"]
         self.generator.set_state(state_dict["generator"])
         restores = getattr(self.env, "restores_episodes", True)
         if not restores:
@@ -561,6 +585,8 @@ class HierarchicalCollector(BaseCollector):
             self.stack.load_state_dict(state_dict["stack"])
             self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
         self.env.load_env_state(state_dict["env"])
+        self._steps_done = 0
+        self._steps_done = state_dict["env_steps"] - self.env_steps  # less the steps of the episodes restored
         if self.her is not None:
             if "her" in state_dict:  # a checkpoint from before HER's state moved to the low buffer's
                 self.her.load_state_dict(state_dict["her"])

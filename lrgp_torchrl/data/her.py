@@ -216,6 +216,9 @@ class HindsightExperienceReplay:
         self.generator = generator
         self._n_envs = batch_size[0] if len(batch_size) else 1
         self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
+        #: a Python int >= every pending length (what spares _write_one a host read per step: it
+        #: reads the lengths only once this bound passes max_episode_steps)
+        self._longest = 0
         self._env_rows = torch.arange(self._n_envs, device=self.device)
         # packed [B, L + 1, F], allocated from the first step: slots 0..L-1 hold an episode's
         # steps, slot L is a spare that a step of an env that did not act may land in (_write_one)
@@ -286,36 +289,52 @@ class HindsightExperienceReplay:
             self._check_keys(set(leaves.keys()))
         values = [leaves[key] for key in self._layout_keys]
         if [v.shape for v in values] != self._step_shapes:  # one comparison; the loop only to name the entry
-            for (key, shape, *_), value in zip(self._layout, values):
+            for (key, shape, *_), value in zip(self._packing, values):
                 if value.shape != (B, *shape):
                     raise ValueError(f"HindsightExperienceReplay.add_step: {key!r} has shape {list(value.shape)}, "
                                      f"expected {[B, *shape]}")
         parts = [v if flat else v.reshape(B, -1) for v, flat in zip(values, self._step_flat)]
-        packed = torch.cat(parts, -1, out=torch.empty(B, self._width, dtype=torch.float64, device=self.device))
+        # one cat per dtype, then one cast each: a cat that casts as it goes (into a float64 out=)
+        # takes twice as long at B = 1 (33 against 16 us here, for the 11 leaves of a tick)
+        blocks = [(parts[a] if b - a == 1 else torch.cat(parts[a:b], -1)).to(torch.float64) for a, b in self._blocks]
+        packed = blocks[0] if len(blocks) == 1 else torch.cat(blocks, -1)
         return self._write_one(packed, episode_end, valid)
 
     # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by
     # side; exact for the floats, ints and bools of a transition): writing a step is then a single
     # indexing op instead of one per TensorDict leaf, which dominated the per-step cost.
     def _set_layout(self, step: TensorDictBase):
-        layout, offset = [], 0
-        for key in sorted(step.keys(include_nested=True, leaves_only=True), key=str):
-            value = step.get(key)
-            shape = value.shape[step.batch_dims:]
-            layout.append((key, shape, value.dtype, offset, shape.numel()))
-            offset += shape.numel()
-        self._layout, self._width = layout, offset
-        self._keys = {k for k, *_ in layout}
-        # add_step's view of the layout: the keys in order, a step's shapes, which leaves are [B, n] already
-        self._layout_keys = [k for k, *_ in layout]
-        self._step_shapes = [torch.Size([self._n_envs, *shape]) for _, shape, *_ in layout]
-        self._step_flat = [len(shape) == 1 for _, shape, *_ in layout]
+        entries = [(key, step.get(key).shape[step.batch_dims:], step.get(key).dtype)
+                   for key in sorted(step.keys(include_nested=True, leaves_only=True), key=str)]
+        # columns grouped by dtype (in the order the dtypes first appear), so that add_step packs a
+        # step with one cat and one cast per dtype
+        first = {}
+        for i, (_, _, dtype) in enumerate(entries):
+            first.setdefault(dtype, i)
+        order = sorted(range(len(entries)), key=lambda i: first[entries[i][2]])  # stable: key order within a dtype
+        offsets, offset = {}, 0
+        for i in order:
+            offsets[i] = offset
+            offset += entries[i][1].numel()
+        #: (key, shape, dtype, column offset, width) per leaf, in key order (what _unpack writes)
+        self._layout = [(k, shape, d, offsets[i], shape.numel()) for i, (k, shape, d) in enumerate(entries)]
+        self._width = offset
+        self._keys = {k for k, *_ in self._layout}
+        #: the leaves in column order (what _pack and add_step concatenate), and each dtype's run in it
+        self._packing = [self._layout[i] for i in order]
+        dtypes = [d for _, _, d, _, _ in self._packing]
+        starts = [j for j in range(len(dtypes)) if j == 0 or dtypes[j] != dtypes[j - 1]]
+        self._blocks = list(zip(starts, starts[1:] + [len(dtypes)]))
+        # add_step's view of the layout: the keys in column order, a step's shapes, which leaves are [B, n] already
+        self._layout_keys = [k for k, *_ in self._packing]
+        self._step_shapes = [torch.Size([self._n_envs, *shape]) for _, shape, *_ in self._packing]
+        self._step_flat = [len(shape) == 1 for _, shape, *_ in self._packing]
 
     def _pack(self, step: TensorDictBase) -> torch.Tensor:
         lead = step.batch_size
         out = torch.empty(*lead, self._width, dtype=torch.float64, device=self.device)
         # cat casts every leaf (bool, int, float) into the float64 output: no per-leaf .to()
-        return torch.cat([step.get(k).reshape(*lead, n) for k, _, _, _, n in self._layout], -1, out=out)
+        return torch.cat([step.get(k).reshape(*lead, n) for k, _, _, _, n in self._packing], -1, out=out)
 
     def _unpack(self, packed: torch.Tensor) -> TensorDictBase:
         lead = packed.shape[:-1]
@@ -375,6 +394,7 @@ class HindsightExperienceReplay:
             done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
         self._episodes[env.unsqueeze(-1).expand(B, T)[pending], pos[pending]] = packed[pending]
         self.lengths = torch.where(n_ends > 0, 0, self.lengths) + pending.sum(1)
+        self._longest = L  # (checked above: no episode is longer)
         if not any_end:
             return self._empty()
         return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
@@ -392,10 +412,14 @@ class HindsightExperienceReplay:
         L = self.max_episode_steps
         self._episodes[self._env_rows, self.lengths] = packed
         lengths = self.lengths + valid  # long + bool: the valid envs' episodes grow by one step
-        if int(lengths.max()) > L:
-            b = int((lengths > L).nonzero()[0])
-            raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
-                             f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
+        if self._longest < L:  # no episode can be longer than L yet: no read of the lengths
+            self._longest += 1
+        else:
+            self._longest = int(lengths.max())
+            if self._longest > L:
+                b = int((lengths > L).nonzero()[0])
+                raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
+                                 f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
         self.lengths = lengths
         if not bool(end.any()):
             return self._empty()
@@ -444,6 +468,7 @@ class HindsightExperienceReplay:
             packed = self._pack(td)
             self._episodes = torch.cat([packed, torch.zeros_like(packed[:, :1])], 1)  # and the spare slot
         self.lengths = lengths.clone()
+        self._longest = self.max_episode_steps
         self.generator.set_state(state_dict["generator"])
 
     def drop_pending(self) -> None:
@@ -452,6 +477,7 @@ class HindsightExperienceReplay:
         (``GoalEnv.restores_episodes`` False)."""
         self._episodes, self._keys, self._empty_td = None, None, None
         self.lengths = torch.zeros_like(self.lengths)
+        self._longest = 0
 
 
 class HERTransform(WriteSideTransform):

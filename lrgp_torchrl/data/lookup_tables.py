@@ -13,13 +13,20 @@ import torch
 
 from lrgp_torchrl.envs.goal_space import Space, normalize_angle
 
-__all__ = ["CellTable", "ToleranceTable", "epsilon_greedy", "check_points", "in_space", "on_cells", "DENSE_MAX_KEYS", "BACKENDS"]
+__all__ = ["CellTable", "ToleranceTable", "epsilon_greedy", "check_points", "in_space", "on_cells", "on_device",
+           "DENSE_MAX_KEYS", "BACKENDS"]
 
 DENSE_MAX_KEYS = 1 << 24
 """:class:`CellTable` uses a dense bool table (one byte per key) up to this many keys."""
 
 #: CellTable back-ends
 BACKENDS = ("auto", "dense", "sorted")
+
+
+def on_device(x: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """``x`` on ``device``: ``x`` itself where it is there already, without the call (the look-ups
+    run every collector tick, where a no-op ``.to`` costs a few microseconds each)."""
+    return x if x.device == device else x.to(device)
 
 
 def epsilon_greedy(result: torch.Tensor, epsilon: float, generator: torch.Generator | None) -> torch.Tensor:
@@ -32,7 +39,7 @@ def epsilon_greedy(result: torch.Tensor, epsilon: float, generator: torch.Genera
     device = generator.device if generator is not None else result.device
     # the size as ints where it has any (a torch.Size parses in twice the time; the same draws)
     size = tuple(result.shape) or ((),)
-    u = torch.rand(*size, generator=generator, device=device).to(result.device)
+    u = on_device(torch.rand(*size, generator=generator, device=device), result.device)
     return result | (u < epsilon)
 
 

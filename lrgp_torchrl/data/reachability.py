@@ -36,7 +36,7 @@ from lrgp_torchrl.envs.goal_space import Space
 
 from ._checks import check_counts
 from .lookup_tables import (BACKENDS, DENSE_MAX_KEYS, CellTable, ToleranceTable, check_points, epsilon_greedy,
-                            in_space, on_cells)
+                            in_space, on_cells, on_device)
 
 __all__ = [
     "Reachability",
@@ -192,7 +192,7 @@ class TabularReachability:
         """Store reachable pairs ``states [P, ds]``, ``goals [P, dg]`` (e.g. from
         :func:`run_reachable_pairs`)."""
         _check_pairs(states, goals, self.state_space.dim, self.goal_space.dim)
-        states, goals = states.to(self.device), goals.to(self.device)
+        states, goals = on_device(states, self.device), on_device(goals, self.device)
         if self.discrete:
             x = torch.cat([states, goals], -1)
             # one check of the joint points; the per-part checks only to name the error
@@ -218,14 +218,14 @@ class TabularReachability:
         ``epsilon`` regardless)."""
         _check_pairs(states, goals, self.state_space.dim, self.goal_space.dim)
         out_device = states.device
-        states, goals = states.to(self.device), goals.to(self.device)
+        states, goals = on_device(states, self.device), on_device(goals, self.device)
         if self.discrete:
             x = torch.cat([states, goals], -1)
             valid = on_cells(x, self._joint_low, self._joint_high)
             found = self._table.contains_valid(torch.where(valid, self._keys(x), 0)) & valid
         else:
             found = self._table.contains(torch.cat([states, goals], -1))
-        return epsilon_greedy(found, epsilon, generator).to(out_device)
+        return on_device(epsilon_greedy(found, epsilon, generator), out_device)
 
     def state_dict(self) -> dict:
         return {"table": self._table.state_dict()}

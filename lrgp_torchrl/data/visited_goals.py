@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from lrgp_torchrl.data.lookup_tables import CellTable, ToleranceTable, check_points, epsilon_greedy, in_space
+from lrgp_torchrl.data.lookup_tables import CellTable, ToleranceTable, check_points, epsilon_greedy, in_space, on_device
 from lrgp_torchrl.envs.goal_space import Space
 
 __all__ = ["VisitedGoals"]
@@ -56,9 +56,9 @@ class VisitedGoals:
                 if tuple(mask.shape) != tuple(goals.shape[:1]):
                     raise ValueError(f"mask must have shape [{goals.shape[0]}], got {tuple(mask.shape)}")
                 goals, mask = goals[mask.to(goals.device, torch.bool)], None
-        goals = goals.to(self.device)
+        goals = on_device(goals, self.device)
         if mask is not None:
-            mask = mask.to(device=self.device, dtype=torch.bool)
+            mask = on_device(mask if mask.dtype == torch.bool else mask.bool(), self.device)
         if self.goal_space.discrete:
             if check and not bool(in_space(self.goal_space, goals).all()):
                 raise ValueError("goals must be integer points of the discrete goal space")
@@ -73,13 +73,13 @@ class VisitedGoals:
               generator: torch.Generator | None = None) -> torch.Tensor:
         """``[Q]`` bool: was each goal visited (True with probability ``epsilon`` regardless)."""
         out_device = goals.device
-        goals = check_points(goals, self.goal_space.dim, "goals").to(self.device)
+        goals = on_device(check_points(goals, self.goal_space.dim, "goals"), self.device)
         if self.goal_space.discrete:
             valid = in_space(self.goal_space, goals)
             found = self._table.contains_valid(torch.where(valid, self.goal_space.index(goals), 0)) & valid
         else:
             found = self._table.contains(goals)
-        return epsilon_greedy(found, epsilon, generator).to(out_device)
+        return on_device(epsilon_greedy(found, epsilon, generator), out_device)
 
     def state_dict(self) -> dict:
         return {"table": self._table.state_dict()}

@@ -92,6 +92,14 @@ class SimpleMiniGridEnv(GoalEnv):
             states = torch.stack([x, y, d], -1).reshape(-1, 3).float()
             self._next_state = self._transition(states, a.reshape(-1))
             self._key_strides = torch.tensor([size * 12, 12, 3], dtype=torch.long, device=self.device)
+            # per (state, action) key: the next state's key and its position (a step is then three
+            # look-ups); the key of the current state is kept between steps (_table_key, below)
+            self._next_key = (self._next_state.long() * self._key_strides).sum(-1)
+            self._next_pos = self._next_state[:, :2].contiguous()
+        #: the current state's table key, and the state tensor it belongs to: a plain dict, so the
+        #: step updates it without nn.Module's __setattr__; a state set elsewhere (a reset, a
+        #: checkpoint, a test) is another tensor, and its key is computed anew
+        self._table_key = {"state": None, "key": None}
         bs = self.batch_size
         self._state = torch.zeros(*bs, 3, device=self.device)
         self._goal = torch.zeros(*bs, 2, device=self.device)
@@ -143,19 +151,23 @@ class SimpleMiniGridEnv(GoalEnv):
             bad = action[(action < 0) | (action > 2)]
             raise ValueError(f"SimpleMiniGridEnv: actions must be 0 (left), 1 (right) or 2 (forward), got {bad.tolist()}")
         if self._next_state is not None:
-            self._state = self._next_state[(self._state.long() * self._key_strides).sum(-1) + action]
+            keys = self._table_key
+            key = keys["key"] if keys["state"] is self._state else (self._state.long() * self._key_strides).sum(-1)
+            idx = key + action
+            self._state = state = self._next_state[idx]
+            keys["state"], keys["key"] = state, self._next_key[idx]
+            pos = self._next_pos[idx]
         else:
-            self._state = self._transition(self._state, action)
-        pos = self._state[..., :2]
-        self._steps = self._steps + 1
+            self._state = state = self._transition(self._state, action)
+            pos = state[..., :2].clone()
+        self._steps.add_(1)  # in place: env_state() hands out copies, a reset replaces it
         reached = (pos == self._goal).all(-1, keepdim=True)
-        truncated = (self._steps >= self.max_episode_steps).unsqueeze(-1) & ~reached
+        done = reached | (self._steps >= self.max_episode_steps).unsqueeze(-1)
         # every entry is built here with the env's batch size and device: skip TensorDict's checks
         # of them (a third of a B = 1 step's own time), as torchrl's envs do on their hot paths
         return TensorDict._new_unsafe(
-            dict(observation=self._state.clone(), achieved_goal=pos.clone(), desired_goal=self._goal.clone(),
-                 reward=torch.where(reached, 0.0, -1.0), terminated=reached, truncated=truncated,
-                 done=reached | truncated),
+            dict(observation=state.clone(), achieved_goal=pos, desired_goal=self._goal.clone(),
+                 reward=torch.where(reached, 0.0, -1.0), terminated=reached, truncated=done ^ reached, done=done),
             batch_size=self.batch_size, device=self.device,
         )
 

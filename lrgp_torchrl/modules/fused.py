@@ -113,7 +113,9 @@ def _mlp_cached(x: torch.Tensor, layers, scale, offset):
     inputs = [x]
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
-        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else torch.addmm(b, x, w.t())
+        # F.linear is addmm(b, x, w.t()) for a 2-d x (ATen's linear), the same product bitwise, in one
+        # call: half the time of the two from Python at B = 1 (4.6 against 9.4 us here)
+        x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if ensemble else nn.functional.linear(x, w, b)
         if i < last:
             x = x.relu_()
             inputs.append(x)
