@@ -87,6 +87,34 @@ def test_goal_stack_pops_every_achieved_goal_from_the_top():
         s.push(torch.zeros(2, 2), torch.ones(2, dtype=torch.bool))
 
 
+
+
+def test_goal_stack_top_follows_resets_pushes_pops_and_loads():
+    """The stack keeps its top goal between changes (no look-up per read): after any sequence of
+    resets, masked pushes, pops and a load it is the goal at depth - 1 (the bottom when empty)."""
+    g = torch.Generator().manual_seed(0)
+    s = GoalStack(3, 5, 2)
+
+    def expected(stack):
+        return stack.goals[torch.arange(3), (stack.depth - 1).clamp(min=0)]
+
+    def same(a, b):
+        return (a == b).all(-1)
+
+    s.reset(torch.randint(0, 4, (3, 2), generator=g).float(), torch.ones(3, dtype=torch.bool))
+    for i in range(60):
+        mask = torch.rand(3, generator=g) < 0.5
+        op = i % 3
+        if op == 0:
+            s.push(torch.randint(0, 4, (3, 2), generator=g).float(), mask & (s.depth < 5))
+        elif op == 1:
+            s.pop_achieved(torch.randint(0, 4, (3, 2), generator=g).float(), same, mask)
+        else:
+            s.reset(torch.randint(0, 4, (3, 2), generator=g).float(), mask & (torch.rand(3, generator=g) < 0.3))
+        assert torch.equal(s.top(), expected(s)), i
+    t = GoalStack(3, 5, 2)
+    t.load_state_dict(s.state_dict())
+    assert torch.equal(t.top(), s.top())
 def test_unreachable_goals_end_the_episode_after_hh_proposals():
     env = make_env("minigrid_empty", batch_size=(3,), size=5, seed=0)
     # propose the cell (0,0) or (4,4): distinct from most goals; unreachable by the table
@@ -694,3 +722,37 @@ def test_envs_that_do_not_act_are_never_in_a_live_run(train, test_retry):
     else:
         c.rollout_episodes()
     assert sum(idle) > 0  # ticks in which some envs did not act were among those checked
+
+
+def test_env_steps_counts_every_training_action_across_episodes_and_checkpoints():
+    """``env_steps`` comes from the episodes' step counters (no host read per tick): it equals
+    the low transitions written (a buffer without HER gets one per action), with episodes in
+    progress, after a re-initialisation (an evaluation rollout on the same collector) and after a
+    checkpoint; an evaluation collector counts none."""
+    def make(train=True, seed=3):
+        env = make_env("minigrid_fourrooms", batch_size=(4,), size=7, seed=seed)
+        cells = env.free_cells
+        gen = torch.Generator().manual_seed(1)
+        high = ScriptedHigh(lambda obs, g: cells[torch.randint(len(cells), (obs.shape[0],), generator=gen)])
+        return HierarchicalCollector(env, high, OracleLow(env), CoinReach(2), None, low_horizon=3, high_horizon=3,
+                                     train=train, low_buffer=rb() if train else None,
+                                     high_buffer=high_rb() if train else None, seed=0)
+
+    c = make()
+    c._init_state()
+    for _ in range(157):  # mid-episode for some envs
+        c._tick()
+    assert c.episodes > 5 and c.env_steps == len(c.low_buffer) > 0
+    assert bool((c.state.steps * c.state.alive).sum() > 0)  # some of them in episodes still running
+    state = c.state_dict()
+    c2 = make()
+    c2.load_state_dict(state)
+    assert c2.env_steps == c.env_steps
+    c._init_state()  # new episodes: the steps of the dropped ones stay counted
+    assert c.env_steps == len(c.low_buffer)
+    for _ in range(50):
+        c._tick()
+    assert c.env_steps == len(c.low_buffer)
+    e = make(train=False)
+    e.rollout_episodes()
+    assert e.env_steps == 0
