@@ -213,8 +213,10 @@ def test_rollout_chunks_equal_step_by_step():
     assert out["relabelled"].sum() == (~out["relabelled"]).sum()
 
 
-def test_add_step_of_leaves_equals_add():
-    """The collector's append (a mapping of leaves, with valid masks) gives what add gives."""
+@pytest.mark.parametrize("told", [False, True])
+def test_add_step_of_leaves_equals_add(told):
+    """The collector's append (a mapping of leaves, with valid masks) gives what add gives, also
+    when the caller says whether an episode ends (``any_end``, no read of the flags)."""
     ticks = stream(ENV_LENGTHS)
     gen = torch.Generator().manual_seed(3)
     valids = [torch.rand(2, generator=gen) < 0.8 for _ in ticks]
@@ -224,7 +226,7 @@ def test_add_step_of_leaves_equals_add():
         end = step["next", "done"].squeeze(-1)
         a = by_td.add(step, episode_end=end, valid=valid)
         leaves = {k: step.get(k) for k in step.keys(include_nested=True, leaves_only=True)}
-        b = by_leaves.add_step(leaves, episode_end=end, valid=valid)
+        b = by_leaves.add_step(leaves, episode_end=end, valid=valid, any_end=bool(end.any()) if told else None)
         assert a.batch_size == b.batch_size and (a == b).all()
         assert torch.equal(by_td.lengths, by_leaves.lengths)
     leaves = {k: ticks[0].get(k) for k in ticks[0].keys(include_nested=True, leaves_only=True)}

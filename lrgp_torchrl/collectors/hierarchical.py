@@ -226,6 +226,8 @@ class HierarchicalCollector(BaseCollector):
         #: low-level actions of the training episodes that ended (``env_steps`` adds those in progress)
         self._steps_done = 0
         self._td = None  # current observation tensordict of the env
+        #: every live env is known to be in a run (no decision to make: _decide returns at once)
+        self._all_in_runs = False
         #: time per phase (decide, act, her, expansion, reachability), when enabled (benchmarks)
         self.timer = PhaseTimer(enabled=False)
 
@@ -241,10 +243,12 @@ class HierarchicalCollector(BaseCollector):
         #: the B episodes in progress (counters, the current runs, the run endpoints)
         self.state = EpisodeState.empty(B, ds, dg, run_capacity, env.max_episode_steps, device=dev)
         self._rows = torch.arange(B, device=dev)
+        self._no_env = torch.zeros(B, dtype=torch.bool, device=dev)  # (read only: no episode ends)
         self._td = env.reset()
         self._start_episodes(torch.ones(B, dtype=torch.bool, device=dev))
 
     def _start_episodes(self, mask: torch.Tensor):
+        self._all_in_runs = False  # new episodes start without a run
         self.stack.reset(self._td["desired_goal"], mask)
         self.state.start_episodes(mask, self._td["observation"], self._td["achieved_goal"])
 
@@ -258,6 +262,8 @@ class HierarchicalCollector(BaseCollector):
         """Proposals until every live env has a reachable top goal (a run starts) or has used its
         Hh proposals (returned: ``failed``, or None if none did); penalised proposals become
         high-level transitions."""
+        if self._all_in_runs:  # no run ended and no episode started since the last decision
+            return None
         s, td = self.state, self._td
         eps = self.epsilon if self.train else 0.0
         penalties = []
@@ -265,12 +271,14 @@ class HierarchicalCollector(BaseCollector):
         need = s.alive & ~s.in_run  # live envs without a run; each round some start one or fail
         for _ in range(self.high_horizon + 2):
             if not bool(need.any()):
+                self._all_in_runs = True  # (or failed: their episodes end in this tick)
                 break
             top = self.stack.top()
             reachable = self.reachability.query(td[self._reach_key], top, epsilon=eps, generator=self.generator)
             self._start_runs(need & reachable)
             ask = need & ~reachable
             if not bool(ask.any()):
+                self._all_in_runs = True
                 break
             s.proposals = s.proposals + ask.long()
             over = ask & (s.proposals > self.high_horizon)
@@ -351,41 +359,53 @@ class HierarchicalCollector(BaseCollector):
             failed = self._decide()
         step = self._act(s.alive & s.in_run)  # (no failed env is in a run: it failed asking for one)
         acting, nxt = step.acting, step.next
-        env_terminated = nxt["terminated"].squeeze(-1) & acting
-        env_truncated = nxt["truncated"].squeeze(-1) & acting
-        env_ended = env_terminated | env_truncated
-        stuck = self._advance_runs(step, env_ended)
+        env_ended = nxt["done"].squeeze(-1) & acting
+        run_ended, stuck = self._advance_runs(step, env_ended)
         if self.train and self.visited_goals is not None:
             self.visited_goals.add(step.next_ag, check=False, mask=acting)
 
-        # success: an empty stack, or the env ending the episode on its own goal, reached in passing
-        # during a run towards a subgoal (an env that terminates for another reason, e.g. a
-        # third-party env's failure state, ends the episode as a failure)
-        if bool(env_terminated.any()):
-            reached_final = self.goal_achieved(step.next_ag, nxt["desired_goal"])
-            success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
+        # An episode ends on success, on its env's end, stuck, or failed. The first three happen
+        # only in a tick in which a run ends: goals are popped (and a stack empties) only when a
+        # run ends, and an env's end ends its run. Most ticks end no run and fail no env: they
+        # skip the flags below and their host reads.
+        success = None
+        if run_ended:
+            # success: an empty stack, or the env ending the episode on its own goal, reached in
+            # passing during a run towards a subgoal (an env that terminates for another reason,
+            # e.g. a third-party env's failure state, ends the episode as a failure)
+            env_terminated = nxt["terminated"].squeeze(-1) & acting
+            if bool(env_terminated.any()):
+                reached_final = self.goal_achieved(step.next_ag, nxt["desired_goal"])
+                success = acting & ((self.stack.depth == 0) | (env_terminated & reached_final))
+            else:
+                success = acting & (self.stack.depth == 0)
+            ended = success | env_ended
+            for flags in (failed, stuck):  # (failed envs are live ones: _decide); None: no env
+                if flags is not None:
+                    ended = ended | flags
         else:
-            success = acting & (self.stack.depth == 0)
-        ended = success | env_ended
-        for flags in (failed, stuck):  # (failed envs are live ones: _decide); None: no env
-            if flags is not None:
-                ended = ended | flags
+            ended = failed
+        any_ended = ended is not None and bool(ended.any())
+        if ended is None:
+            ended = self._no_env
         if self.train:
             with self.timer("her"):
-                self._write_low(self._low_transition(step, env_truncated), acting, ended)
+                # (the env's truncated flag as it is: the rows of envs that did not act are not kept)
+                self._write_low(self._low_transition(step, nxt["truncated"]), acting, ended, any_ended)
         # the next observation, from the entries already at hand (one select costs more at B = 1)
         self._td = TensorDict._new_unsafe(dict(observation=step.next_obs, achieved_goal=step.next_ag,
                                                desired_goal=nxt["desired_goal"]), batch_size=nxt.batch_size,
                                           device=nxt.device)
-        if not bool(ended.any()):
+        if not any_ended:
             return None
+        env_truncated = nxt["truncated"].squeeze(-1) & acting
         return self._end_episodes(ended, success, failed, stuck, env_truncated)
 
-    def _advance_runs(self, step: _Step, env_ended: torch.Tensor) -> torch.Tensor | None:
+    def _advance_runs(self, step: _Step, env_ended: torch.Tensor) -> tuple[bool, torch.Tensor | None]:
         """Record the step in each run; end the runs that reached their goal, hit the run limit or
-        the env's end: their reachable pairs, endpoints and pops. Returns the evaluation envs whose
-        run ended where it started (``stuck``: the episode fails), or None where none can be (no
-        run ended, or training)."""
+        the env's end: their reachable pairs, endpoints and pops. Returns whether any run ended,
+        and the evaluation envs whose run ended where it started (``stuck``: the episode fails), or
+        None where none can be (no run ended, or training)."""
         s, acting = self.state, step.acting
         next_obs, next_ag = step.next_obs, step.next_ag
         forward = step.action == self.env.forward_action if self.run_limit == "forward" else None
@@ -396,7 +416,8 @@ class HierarchicalCollector(BaseCollector):
             limit = s.run_len >= self.low_horizon
         run_end = acting & (step.reached | limit | env_ended)
         if not bool(run_end.any()):
-            return None
+            return False, None
+        self._all_in_runs = False  # the next decision has envs to ask for
         # a run "moved" if its end state's goal differs from its start's. Runs that did not (on MiniGrid,
         # turns only) are not kept as endpoints, unlike the author's code, which keeps any change of
         # the full state: such an endpoint would teach the high level that proposing its own cell
@@ -423,14 +444,15 @@ class HierarchicalCollector(BaseCollector):
             else:
                 returned = (s.run_obs[:, 0] == next_obs).all(-1)
             stuck = run_end & returned & ~step.reached
-        return stuck
+        return True, stuck
 
-    def _low_transition(self, step: _Step, env_truncated: torch.Tensor) -> dict:
+    def _low_transition(self, step: _Step, truncated: torch.Tensor) -> dict:
         """The low level's transition of this tick, as its leaves (the entries of a transition
         TensorDict, nested keys as tuples; HER appends them without a TensorDict, see
         :meth:`~lrgp_torchrl.data.HindsightExperienceReplay.add_step`): its goal is the subgoal
-        it pursued, with reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1)."""
-        reached, truncated = step.reached.unsqueeze(-1), env_truncated.unsqueeze(-1)
+        it pursued, with reward -1/0 and ``terminated`` recomputed for it (Section 4.3.1);
+        ``truncated``: the env's flags, ``[B, 1]``."""
+        reached = step.reached.unsqueeze(-1)
         return {
             "observation": step.obs, "achieved_goal": step.ag, "desired_goal": step.top, "action": step.action,
             ("next", "observation"): step.next_obs, ("next", "achieved_goal"): step.next_ag,
@@ -440,8 +462,9 @@ class HierarchicalCollector(BaseCollector):
 
     def _end_episodes(self, ended, success, failed, stuck, env_truncated) -> TensorDictBase:
         """Statistics of the episodes in ``ended``, their high-level expansion, and (training) a
-        reset of their envs in place (``failed`` or ``stuck`` None: no env is)."""
+        reset of their envs in place (``success``, ``failed`` or ``stuck`` None: no env is)."""
         s = self.state
+        success = torch.zeros_like(ended) if success is None else success
         failed = torch.zeros_like(ended) if failed is None else failed
         stuck = torch.zeros_like(ended) if stuck is None else stuck
         stats = TensorDict(
@@ -478,11 +501,11 @@ class HierarchicalCollector(BaseCollector):
         if self._uses_negatives and bool(run_failed.any()):
             self.reachability.add_negative(runs[:, 0][run_failed], top[run_failed])
 
-    def _write_low(self, low_step: dict, acting, ended):
+    def _write_low(self, low_step: dict, acting, ended, any_ended: bool):
         if self.low_buffer is None:
             return
         if self.her is not None:
-            out = self.her.add_step(low_step, episode_end=ended, valid=acting)
+            out = self.her.add_step(low_step, episode_end=ended, valid=acting, any_end=any_ended)
         else:
             out = TensorDict(low_step, batch_size=acting.shape, device=self.device)[acting]
         if out.batch_size[0]:
@@ -583,6 +606,7 @@ class HierarchicalCollector(BaseCollector):
                 self._init_state()
             self.state.load_state_dict(state_dict["s"])
             self.stack.load_state_dict(state_dict["stack"])
+            self._all_in_runs = False  # (the next tick decides anew)
             self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
         self.env.load_env_state(state_dict["env"])
         self._steps_done = 0

@@ -267,13 +267,16 @@ class HindsightExperienceReplay:
             step, end, valid = step.unsqueeze(0), end.unsqueeze(0), valid.unsqueeze(0)
         return self._write(step, end, valid)
 
-    def add_step(self, leaves: Mapping, episode_end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
+    def add_step(self, leaves: Mapping, episode_end: torch.Tensor, valid: torch.Tensor,
+                 any_end: bool | None = None) -> TensorDictBase:
         """:meth:`add` for one step of B envs (``batch_size (B,)``) given as its leaves: a mapping
         from the keys of the step TensorDict that :meth:`add` would take (nested ones as tuples,
         ``("next", "reward")``) to ``[B, ...]`` tensors, with ``episode_end`` and ``valid`` as
         ``[B]`` bool tensors on this device. The same result as :meth:`add`, without building a
         TensorDict and checking it each step (the hierarchical collector's append, every tick:
-        at B = 1 that construction and those checks cost more than the append itself)."""
+        at B = 1 that construction and those checks cost more than the append itself).
+        ``any_end``: whether ``episode_end`` has a True entry, where the caller knows (spares a
+        host read of it); None: read it."""
         if len(self.batch_size) != 1:
             raise ValueError("HindsightExperienceReplay.add_step: for batched envs (batch_size (B,)); use add")
         B = self._n_envs
@@ -298,7 +301,7 @@ class HindsightExperienceReplay:
         # takes twice as long at B = 1 (33 against 16 us here, for the 11 leaves of a tick)
         blocks = [(parts[a] if b - a == 1 else torch.cat(parts[a:b], -1)).to(torch.float64) for a, b in self._blocks]
         packed = blocks[0] if len(blocks) == 1 else torch.cat(blocks, -1)
-        return self._write_one(packed, episode_end, valid)
+        return self._write_one(packed, episode_end, valid, any_end)
 
     # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by
     # side; exact for the floats, ints and bools of a transition): writing a step is then a single
@@ -400,7 +403,8 @@ class HindsightExperienceReplay:
         return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
                            self.n_relabel, self.generator)
 
-    def _write_one(self, packed: torch.Tensor, end: torch.Tensor, valid: torch.Tensor) -> TensorDictBase:
+    def _write_one(self, packed: torch.Tensor, end: torch.Tensor, valid: torch.Tensor,
+                   any_end: bool | None = None) -> TensorDictBase:
         """The one-step case (a collector tick) without boolean indexing: one indexed write to
         append, and the episode expansion only when some episode ends.
 
@@ -421,7 +425,7 @@ class HindsightExperienceReplay:
                 raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
                                  f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
         self.lengths = lengths
-        if not bool(end.any()):
+        if not (bool(end.any()) if any_end is None else any_end):
             return self._empty()
         done_lengths = self.lengths[end]
         done_episodes = self._episodes[end, :L]
