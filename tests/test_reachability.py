@@ -7,7 +7,7 @@ import torch
 from lrgp_torchrl.data.lookup_tables import CellTable, ToleranceTable
 from lrgp_torchrl.data.reachability import MLPReachability, Reachability, TabularReachability, run_reachable_pairs
 from lrgp_torchrl.data.visited_goals import VisitedGoals
-from lrgp_torchrl.envs.goal_space import Space, normalize_angle
+from lrgp_torchrl.envs.goal_space import CellKeys, Space, normalize_angle
 
 
 
@@ -333,3 +333,25 @@ def test_both_reachability_functions_are_the_collectors_reachability_interface()
         assert isinstance(r, Reachability)
     assert not TabularReachability(states, goals).learns_from_negatives
     assert MLPReachability(states, goals).learns_from_negatives
+
+
+@pytest.mark.parametrize("low, high, exact", [([0, 0], [14, 14], True), ([-3, 2, 0], [4, 9, 3], True),
+                                              ([0, 0, 0, 0], [999, 999, 99, 99], False)])
+def test_cell_keys_are_the_mixed_radix_index_by_either_path(low, high, exact):
+    """CellKeys takes one addmv where float32 sums are exact (boxes under 2^24 keys): the keys
+    are the integer arithmetic's, every cell a distinct key in 0..n-1, and from_index inverts them."""
+    space = Space(low=low, high=high, discrete=True)
+    keys = space._keys
+    assert keys.exact_f32 == exact
+    gen = torch.Generator().manual_seed(0)
+    lo, hi = torch.tensor(low, dtype=torch.float32), torch.tensor(high, dtype=torch.float32)
+    x = torch.floor(lo + torch.rand(5000, len(low), generator=gen) * (hi - lo + 1)).clamp(max=hi)
+    x[0], x[1] = lo, hi  # the corners: keys 0 and n - 1
+    strides = torch.tensor([math.prod(space.cells[i + 1:]) for i in range(len(low))])
+    expected = ((x - lo).long() * strides).sum(-1)
+    got = space.index(x)
+    assert got.dtype == torch.long and torch.equal(got, expected)
+    assert got[0] == 0 and got[1] == space.n_cells - 1
+    assert torch.equal(space.index(x.unsqueeze(0)), expected.unsqueeze(0))  # any leading dims
+    assert torch.equal(space.from_index(got), x)
+    assert torch.equal(CellKeys(lo, hi).to("cpu")(x), expected)

@@ -152,7 +152,9 @@ class CellTable:
             self.add(keys[mask])
             return
         # an accumulating put ORs a bool table: duplicate keys with mixed mask entries still add
-        self._table.index_put_((keys.reshape(-1),), mask.reshape(-1), accumulate=True)
+        if keys.dim() != 1:  # (the collector's keys are [B] already)
+            keys, mask = keys.reshape(-1), mask.reshape(-1)
+        self._table.index_put_((keys,), mask, accumulate=True)
         self._count = None
 
     def add(self, keys: torch.Tensor):

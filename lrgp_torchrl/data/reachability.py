@@ -32,7 +32,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from lrgp_torchrl.envs.goal_space import Space
+from lrgp_torchrl.envs.goal_space import CellKeys, Space
 
 from ._checks import check_counts
 from .lookup_tables import (BACKENDS, DENSE_MAX_KEYS, CellTable, ToleranceTable, check_points, epsilon_greedy,
@@ -172,8 +172,7 @@ class TabularReachability:
             self._table = CellTable(n_keys, capacity, backend, device)
             self._joint_low = torch.cat([state_space.low, goal_space.low]).to(self.device)
             self._joint_high = torch.cat([state_space.high, goal_space.high]).to(self.device)
-            self._joint_strides = torch.tensor([math.prod(cells[i + 1:]) for i in range(len(cells))],
-                                               dtype=torch.long, device=self.device)
+            self._joint_keys = CellKeys(self._joint_low, self._joint_high)
         else:
             if backend not in BACKENDS:
                 raise ValueError(f"unknown backend {backend!r}; valid backends are {', '.join(BACKENDS)}")
@@ -186,7 +185,7 @@ class TabularReachability:
     def _keys(self, pairs: torch.Tensor) -> torch.Tensor:
         """Cell keys of concatenated (state, goal) integer points ``[P, ds + dg]`` (mixed radix on the
         joint grid: the state's cell index times the goal cells, plus the goal's)."""
-        return ((pairs - self._joint_low).long() * self._joint_strides).sum(-1)
+        return self._joint_keys(pairs)
 
     def add(self, states: torch.Tensor, goals: torch.Tensor):
         """Store reachable pairs ``states [P, ds]``, ``goals [P, dg]`` (e.g. from

@@ -14,12 +14,45 @@ from dataclasses import dataclass, field
 
 import torch
 
-__all__ = ["Space", "normalize_angle"]
+__all__ = ["CellKeys", "Space", "normalize_angle"]
 
 
 def normalize_angle(x: torch.Tensor) -> torch.Tensor:
     """Map angles to [-pi, pi) (the ``normalize`` of thesis eq. 5.2)."""
     return torch.remainder(x + math.pi, 2 * math.pi) - math.pi
+
+
+class CellKeys:
+    """Flat keys (mixed radix, first dimension slowest) of the integer points of a box of cells
+    ``low..high``: ``sum_i (x_i - low_i) stride_i``. Where every partial sum of that is an integer
+    below 2^24 (exact in float32), a ``[N, d]`` float32 batch takes one matrix-vector product
+    (``addmv``) and a cast: the same keys as the integer arithmetic, in two calls instead of four
+    (keys are computed on every collector tick: the visited goals, the reachability table).
+    Points must be integer points; the keys of points outside the box are unspecified."""
+
+    def __init__(self, low: torch.Tensor, high: torch.Tensor):
+        low, high = low.flatten().float(), high.flatten().float()
+        cells = [int(n) for n in (high - low + 1).tolist()]
+        strides = [math.prod(cells[i + 1:]) for i in range(len(cells))]
+        self.low, self.strides = low, torch.tensor(strides, dtype=torch.long, device=low.device)
+        lows, highs = low.tolist(), high.tolist()
+        offset = -sum(lo * s for lo, s in zip(lows, strides))
+        largest = sum(max(abs(lo), abs(hi)) * s for lo, hi, s in zip(lows, highs, strides)) + abs(offset)
+        self.exact_f32 = largest < 2 ** 24
+        self.weights = self.strides.float()
+        self.offset = torch.tensor(float(offset), device=low.device)
+
+    def to(self, device) -> "CellKeys":
+        out = object.__new__(CellKeys)
+        out.low, out.strides, out.weights, out.offset = (t.to(device) for t in (self.low, self.strides, self.weights,
+                                                                                 self.offset))
+        out.exact_f32 = self.exact_f32
+        return out
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if self.exact_f32 and x.dim() == 2 and x.dtype == torch.float32 and x.device == self.weights.device:
+            return torch.addmv(self.offset, x, self.weights).long()
+        return ((x - self.low.to(x.device)).long() * self.strides.to(x.device)).sum(-1)
 
 
 @dataclass
@@ -53,8 +86,7 @@ class Space:
         self._angle_mask[list(self.angle_dims)] = True
         if self.discrete:  # cached: index() runs on every env step (visited goals, reachability)
             self._cells = tuple(int(n) for n in (self.high - self.low + 1).tolist())
-            strides = [math.prod(self._cells[i + 1:]) for i in range(len(self._cells))]
-            self._strides = torch.tensor(strides, dtype=torch.long)
+            self._keys = CellKeys(self.low, self.high)
 
     @property
     def dim(self) -> int:
@@ -80,7 +112,7 @@ class Space:
             self.tolerance = self.tolerance.to(device)
         self._angle_mask = self._angle_mask.to(device)
         if self.discrete:
-            self._strides = self._strides.to(device)
+            self._keys = self._keys.to(device)
         return self
 
     def difference(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -103,8 +135,7 @@ class Space:
     def index(self, x: torch.Tensor) -> torch.Tensor:
         """Flat cell index (mixed radix, first dimension slowest) of integer points ``[..., dim]``."""
         self._require_discrete("index")
-        rel = (x - self.low.to(x.device)).long()
-        return (rel * self._strides.to(x.device)).sum(-1)
+        return self._keys(x)
 
     def from_index(self, idx: torch.Tensor) -> torch.Tensor:
         """Inverse of :meth:`index`."""
