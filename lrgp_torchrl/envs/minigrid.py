@@ -97,8 +97,9 @@ class SimpleMiniGridEnv(GoalEnv):
             self._next_key = (self._next_state.long() * self._key_strides).sum(-1)
             self._next_pos = self._next_state[:, :2].contiguous()
         #: the current state's table key, and the state tensor it belongs to: a plain dict, so the
-        #: step updates it without nn.Module's __setattr__; a state set elsewhere (a reset, a
-        #: checkpoint, a test) is another tensor, and its key is computed anew
+        #: step updates it without nn.Module's __setattr__. The env replaces ``_state`` and never
+        #: writes into it (its steps hand out a copy): a state set elsewhere (a reset, a checkpoint,
+        #: a test) is another tensor, and its key is computed anew
         self._table_key = {"state": None, "key": None}
         bs = self.batch_size
         self._state = torch.zeros(*bs, 3, device=self.device)
