@@ -9,6 +9,7 @@ look-ups, visited-goal histories and the discretisation of continuous goal propo
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -43,10 +44,9 @@ class CellKeys:
         self.offset = torch.tensor(float(offset), device=low.device)
 
     def to(self, device) -> "CellKeys":
-        out = object.__new__(CellKeys)
+        out = copy.copy(self)
         out.low, out.strides, out.weights, out.offset = (t.to(device) for t in (self.low, self.strides, self.weights,
                                                                                  self.offset))
-        out.exact_f32 = self.exact_f32
         return out
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
