@@ -235,7 +235,7 @@ class HierarchicalCollector(BaseCollector):
     # state
     def _init_state(self):
         env, B, dev = self.env, self.env.batch_size[0], self.device
-        self._steps_done = self.env_steps  # the steps of episodes in progress stay counted
+        self._steps_done += self._steps_in_progress()  # the steps of the episodes dropped stay counted
         ds = env.observation_spec["observation"].shape[-1]
         dg = env.observation_spec["desired_goal"].shape[-1]
         run_capacity = self.low_horizon if self.run_limit == "actions" else 2 * self.low_horizon
@@ -526,10 +526,14 @@ class HierarchicalCollector(BaseCollector):
         """Low-level actions taken in training so far (the episodes that ended and those in
         progress; 0 in evaluation mode). Counted from the episodes' step counters rather than once
         per tick (a host read each tick at B = 1)."""
+        return self._steps_done + self._steps_in_progress()
+
+    def _steps_in_progress(self) -> int:
+        """Training actions of the episodes in progress (0 in evaluation mode or before the first)."""
         if self._td is None or not self.train:
-            return self._steps_done
+            return 0
         s = self.state
-        return self._steps_done + int((s.steps * s.alive).sum())
+        return int((s.steps * s.alive).sum())
 
     # ------------------------------------------------------------------------------------------
     # BaseCollector API
@@ -609,8 +613,7 @@ class HierarchicalCollector(BaseCollector):
             self._all_in_runs = False  # (the next tick decides anew)
             self._td = TensorDict(state_dict["td"], batch_size=self.env.batch_size, device=self.device)
         self.env.load_env_state(state_dict["env"])
-        self._steps_done = 0
-        self._steps_done = state_dict["env_steps"] - self.env_steps  # less the steps of the episodes restored
+        self._steps_done = state_dict["env_steps"] - self._steps_in_progress()  # those restored count on
         if self.her is not None:
             if "her" in state_dict:  # a checkpoint from before HER's state moved to the low buffer's
                 self.her.load_state_dict(state_dict["her"])

@@ -33,7 +33,8 @@ class CellKeys:
 
     def __init__(self, low: torch.Tensor, high: torch.Tensor):
         low, high = low.flatten().float(), high.flatten().float()
-        cells = [int(n) for n in (high - low + 1).tolist()]
+        #: cells per dimension
+        self.cells = cells = tuple(int(n) for n in (high - low + 1).tolist())
         strides = [math.prod(cells[i + 1:]) for i in range(len(cells))]
         self.low, self.strides = low, torch.tensor(strides, dtype=torch.long, device=low.device)
         lows, highs = low.tolist(), high.tolist()
@@ -85,8 +86,8 @@ class Space:
         self._angle_mask = torch.zeros(self.dim, dtype=torch.bool)
         self._angle_mask[list(self.angle_dims)] = True
         if self.discrete:  # cached: index() runs on every env step (visited goals, reachability)
-            self._cells = tuple(int(n) for n in (self.high - self.low + 1).tolist())
             self._keys = CellKeys(self.low, self.high)
+            self._cells = self._keys.cells
 
     @property
     def dim(self) -> int:
