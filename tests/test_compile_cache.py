@@ -23,11 +23,15 @@ def _affine(x, w, k: float):
 def test_a_stored_function_is_loaded_keyed_and_rebuilt_when_unreadable(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
     x, w = torch.randn(4, 3), torch.randn(3, 2)
-    built = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+    with caplog.at_level("INFO", logger=compile_cache.__name__):
+        built = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+    # a build says so at INFO (train.py shows it: a pause before the first update, once per machine)
+    assert "compiling _affine with torch.compile" in caplog.text and str(tmp_path) in caplog.text
+    caplog.clear()
     (path,) = tmp_path.glob("_affine-*.bin")
     with caplog.at_level("DEBUG", logger=compile_cache.__name__):
         loaded = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
-    assert "compile cache: loaded" in caplog.text
+    assert "compile cache: loaded" in caplog.text and "compiling" not in caplog.text  # a load is silent at INFO
     assert torch.equal(loaded(x, w, 2.0), built(x, w, 2.0))
     torch.testing.assert_close(loaded(x, w, 2.0), _affine(x, w, 2.0))
     with pytest.raises(RuntimeError):  # its guards still check the inputs

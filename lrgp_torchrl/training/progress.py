@@ -54,7 +54,8 @@ class Progress:
         elapsed = time.perf_counter() - self.t0
         done = episode - self.start
         rate = done / max(elapsed, 1e-9)
-        left = (self.total - episode) / rate if done > 0 else float("nan")
+        # (B > 1 may end a few episodes past the total in its last tick: nothing is left then)
+        left = max(self.total - episode, 0) / rate if done > 0 else float("nan")
         text = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
         line = (f"episode {episode}/{self.total} {rate:.1f} ep/s elapsed {format_duration(elapsed)} "
                 f"left {format_duration(left)} {text}")

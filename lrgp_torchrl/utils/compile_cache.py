@@ -90,6 +90,10 @@ def load_or_build(fn: Callable, compile_kwargs: dict, args: tuple) -> Callable |
             return loaded
         except Exception as err:  # noqa: BLE001  (a file of another build, a missing kernel: build anew)
             _log.debug("compile cache: could not load %s (%s: %s); building it anew", path, type(err).__name__, err)
+    # INFO (shown by train.py's logging): the build is a pause of seconds to a minute before the
+    # first update, once per machine, torch build and code version; say so rather than look stuck
+    _log.info("compiling %s with torch.compile (once per machine and code version: later runs load it from "
+              "%s; agent.*.compile=false runs eagerly instead)", fn.__name__, directory)
     try:
         built = torch.compile(fn, **compile_kwargs).aot_compile((args, {}))
     except Exception as err:  # noqa: BLE001  (no aot_compile, an unsupported function: compile as usual)

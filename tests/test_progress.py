@@ -1,0 +1,62 @@
+"""Progress output of long runs (lrgp_torchrl.training.progress): elapsed and remaining time in
+plain lines and in the log file, a tqdm bar on a terminal, nothing with mode "none"."""
+import io
+
+from lrgp_torchrl.training import progress as progress_module
+from lrgp_torchrl.training.progress import Progress, format_duration
+
+
+def test_format_duration_writes_minutes_hours_and_unknown():
+    assert format_duration(0) == "0:00"
+    assert format_duration(61.4) == "1:01"
+    assert format_duration(3725) == "1:02:05"
+    for unknown in (float("nan"), float("inf"), -1.0):
+        assert format_duration(unknown) == "?"
+
+
+def _clock(monkeypatch, times):
+    it = iter(times)
+    monkeypatch.setattr(progress_module.time, "perf_counter", lambda: next(it))
+
+
+def test_lines_give_rate_elapsed_and_time_left_and_go_to_the_log_file(tmp_path, monkeypatch):
+    _clock(monkeypatch, [100.0, 110.0, 130.0, 140.0])  # start, then three updates
+    out, log = io.StringIO(), tmp_path / "train.log"
+    p = Progress(100, "lines", every=25, stream=out, log_file=log)
+    p.update(25, test_success=0.5)   # 25 episodes in 10 s: 75 left at 2.5 ep/s -> 30 s
+    p.update(30)                     # not due (every 25): no line
+    p.update(50)                     # 50 in 40 s: 50 left at 1.25 ep/s -> 40 s
+    lines = out.getvalue().splitlines()
+    assert lines == ["episode 25/100 2.5 ep/s elapsed 0:10 left 0:30 test_success=0.5",
+                     "episode 50/100 1.2 ep/s elapsed 0:40 left 0:40 "]
+    logged = log.read_text().splitlines()
+    assert len(logged) == 2 and logged[0].endswith(lines[0]) and logged[0].startswith("[")
+
+
+def test_a_run_that_ends_past_its_total_has_nothing_left(monkeypatch):
+    # with parallel episodes the last tick can end a few episodes more than asked for
+    _clock(monkeypatch, [0.0, 10.0])
+    out = io.StringIO()
+    Progress(256, "lines", every=64, stream=out).update(261)
+    assert "episode 261/256" in out.getvalue() and "left 0:00" in out.getvalue()
+
+
+def test_a_resumed_run_counts_its_rate_from_where_it_resumed(monkeypatch):
+    _clock(monkeypatch, [0.0, 10.0])
+    out = io.StringIO()
+    Progress(200, "lines", every=10, stream=out, start_episode=100).update(120)  # 20 in 10 s: 80 left -> 40 s
+    assert out.getvalue().startswith("episode 120/200 2.0 ep/s elapsed 0:10 left 0:40")
+
+
+def test_bar_mode_draws_a_tqdm_bar_and_none_prints_nothing(tmp_path):
+    out = io.StringIO()
+    p = Progress(10, "bar", stream=out)
+    p.update(5, train_success=0.25)
+    p.close()
+    text = out.getvalue()
+    assert "5/10" in text and "train_success=0.25" in text
+    quiet, log = io.StringIO(), tmp_path / "train.log"
+    q = Progress(10, "none", every=5, stream=quiet, log_file=log)
+    q.update(5)
+    q.close()
+    assert quiet.getvalue() == "" and "episode 5/10" in log.read_text()  # the log file still gets its line
