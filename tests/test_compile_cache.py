@@ -56,15 +56,19 @@ def test_the_cache_can_be_switched_off_and_refuses_what_it_cannot_key(monkeypatc
 
 @pytest.mark.parametrize("algo,action_spec", [("ddqn", Categorical(3)), ("sac", GRID_GOALS)], ids=["ddqn", "sac"])
 def test_a_stored_update_trains_exactly_as_the_ordinary_compiled_one(algo, action_spec, tmp_path, monkeypatch, caplog):
-    """Agents that build, then load, the stored update, one compiled as usual (cache off), one eager."""
+    """Agents that build, then load, the stored update, one compiled as usual (cache off), one
+    compiled with inductor's Python wrapper instead of the default C++ one (cache off), one eager."""
     monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
     caplog.set_level("DEBUG", logger=compile_cache.__name__)
+    assert fused.FUSED_INDUCTOR_OPTIONS == {"cpp_wrapper": True}
+    python_wrapper = {"options": {"cpp_wrapper": False}}
     agents = []
-    for compile in (True, True, "off", False):
+    for compile in (True, True, "off", python_wrapper, False):
         if compile == "off":
             monkeypatch.setenv(compile_cache.ENV, "0")
         torch.manual_seed(0)
-        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95, compile=compile != False))  # noqa: E712
+        agents.append(make_agent(algo, OBS, GOAL, action_spec, hidden=SMALL, gamma=0.95,
+                                 compile=True if compile == "off" else compile))
         for step in range(5):
             torch.manual_seed(step)
             agents[-1].update(batch_for(action_spec, seed=step, all_terminal=step % 2 == 1))
@@ -76,8 +80,9 @@ def test_a_stored_update_trains_exactly_as_the_ordinary_compiled_one(algo, actio
     states = [a.state_dict() for a in agents]
     for key, value in states[0].items():
         if isinstance(value, torch.Tensor):
-            assert torch.equal(value, states[1][key]) and torch.equal(value, states[2][key]), key
-            torch.testing.assert_close(value, states[3][key], rtol=1e-4, atol=1e-5, msg=key)
+            for other in states[1:4]:  # stored, loaded, unstored, Python wrapper: the same kernels
+                assert torch.equal(value, other[key]), key
+            torch.testing.assert_close(value, states[4][key], rtol=1e-4, atol=1e-5, msg=key)
 
 
 def test_a_stored_function_whose_guards_refuse_a_call_falls_back_to_the_ordinary_compile(monkeypatch):

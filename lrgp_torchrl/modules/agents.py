@@ -327,7 +327,9 @@ def make_agent(algorithm: str, observation_spec, goal_spec, action_spec, *, name
         device: where the networks live.
         compile: ``torch.compile`` the update: the fused arithmetic if it applies, else
             the stock loss forward and backward (a dict: keyword arguments of ``torch.compile``,
-            e.g. ``{"options": {"cpp.simdlen": 1}}``); None: where a C++ compiler is present. A
+            e.g. ``{"options": {"cpp.simdlen": 1}}``; the fused arithmetic compiles with inductor's
+            C++ wrapper unless its ``options`` say otherwise: ``fused.FUSED_INDUCTOR_OPTIONS``);
+            None: where a C++ compiler is present. A
             build that fails falls back to the eager update with one warning. Build times and
             when it pays: docs/speed.md and ``benchmarks/update_speed.py``.
         update_path: how updates are computed (``lrgp_torchrl.choices.UPDATE_PATHS``): ``"fused"``

@@ -501,7 +501,17 @@ def _maybe_compile(fn, compile: bool | dict | None, store: bool = False):
     if not compile:
         return fn
     kwargs = {"fullgraph": True, "dynamic": False, **(compile if isinstance(compile, dict) else {})}
+    if "mode" not in kwargs:  # (torch.compile takes a mode or options, not both)
+        kwargs["options"] = {**FUSED_INDUCTOR_OPTIONS, **kwargs.get("options", {})}
     return _CompiledOrEager(fn, store=store, **kwargs)
+
+
+#: inductor options of the compiled fused arithmetic (a ``compile`` dict's own ``options`` win):
+#: ``cpp_wrapper`` makes the code that calls the kernels and matrix products one compiled C++
+#: function instead of a generated Python module: the same kernels, bitwise the same losses and
+#: parameters (tests/test_compile_cache.py), 5-7% less time per update on the 2-core AMD EPYC, and
+#: no longer to build or load (docs/speed.md, "The C++ wrapper of the compiled updates")
+FUSED_INDUCTOR_OPTIONS = {"cpp_wrapper": True}
 
 
 def unsupported_reason(loss) -> str | None:
