@@ -58,6 +58,10 @@ agg "$R"/fourrooms_b64_u5x5_s{0,1} "$R"/fourrooms_b64_u5x2_s0 "$R"/fourrooms_b64
     --group-by env.low_updates_per_episode,env.high_updates_per_episode \
     --out docs/results/fourrooms15_update_budget.md --plot docs/img/fourrooms15_update_budget.png \
     --title "Simple MiniGrid FourRooms 15x15, B=64: low / high updates per episode, to 0.90"
+# ... and replay batches of 256 (the thesis's) against 128 on both levels
+agg "$R"/fourrooms_b64_u5x5_s{0,1} "$R"/fourrooms_b64_b128_s{0,1} --group-by agent.low.batch_size \
+    --out docs/results/fourrooms15_batch.md --plot docs/img/fourrooms15_batch.png \
+    --title "FourRooms 15x15, B=64: replay batch 256 against 128, to 0.90"
 agg "$R"/lrgp_fourrooms_b16_s{0,1,2} "$R"/ddqn_fourrooms_s{0,1,2} "$R"/ddqnher_fourrooms_s{0,1,2} --group-by algorithm \
     --out docs/results/fourrooms15_sota.md --plot docs/img/fourrooms15_sota.png \
     --reference "$REF/author-rerun-fourrooms15.csv" --reference-label "author's LRGP (rerun, seed 12345)" \

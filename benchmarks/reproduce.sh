@@ -32,6 +32,11 @@ jobs() {
     echo "fourrooms_b64_u8x2_s$s env=minigrid_fourrooms seed=$s $stop env.low_updates_per_episode=8 env.high_updates_per_episode=2"
   done
   echo "fourrooms_b64_u5x2_s0 env=minigrid_fourrooms seed=0 $stop env.high_updates_per_episode=2"
+  # ... and with replay batches of 128 instead of 256 on both levels (2026-12-18, later; docs/results.md,
+  # "Batches of 128 with B = 64"), against the u5x5 runs above
+  for s in 0 1; do
+    echo "fourrooms_b64_b128_s$s env=minigrid_fourrooms seed=$s $stop agent.low.batch_size=128 agent.high.batch_size=128"
+  done
   # --- the goal Pendulum with the settings that work (env=pendulum, 2026-12-17; the Pendulum jobs
   # below it ran the thesis's written settings, now env=pendulum_thesis): LRGP with and without the
   # one-run pairs under the thesis's test rule (the first stopped at episode 288), LRGP with the
