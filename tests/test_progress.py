@@ -60,3 +60,30 @@ def test_bar_mode_draws_a_tqdm_bar_and_none_prints_nothing(tmp_path):
     q.update(5)
     q.close()
     assert quiet.getvalue() == "" and "episode 5/10" in log.read_text()  # the log file still gets its line
+
+
+def test_log_lines_print_above_the_bar_and_the_console_handler_comes_back(monkeypatch):
+    """A console log line while the bar is up (the compiled updates' first build says so) gets
+    its own line instead of running into the bar's; closing the bar restores the handlers."""
+    import logging
+    import sys
+
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    root = logging.getLogger()
+    handler = logging.StreamHandler(sys.stderr)
+    old_level = root.level
+    root.addHandler(handler)
+    root.setLevel(logging.INFO)
+    try:
+        p = Progress(10, "bar", stream=err)
+        p.update(3)
+        logging.getLogger("lrgp_torchrl.test").info("compiling something")
+        assert handler not in root.handlers  # redirected through tqdm.write meanwhile
+        p.close()
+        assert handler in root.handlers
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(old_level)
+    lines = [line for line in err.getvalue().replace("\r", "\n").split("\n") if "compiling something" in line]
+    assert lines == ["compiling something"], err.getvalue()

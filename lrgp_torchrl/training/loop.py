@@ -92,42 +92,44 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
 
     learner.set_episode(episode)
     stopped = False  # by train.stop_at_success
-    if episode < total:
-        timer = timer or PhaseTimer(enabled=False)
-        if isinstance(learner.collector, HierarchicalCollector):
-            learner.collector.timer = timer
-        episodes = learner.episodes()
-        while True:
-            with timer("collect"):
-                stats = next(episodes, None)
-            if stats is None:
-                break
-            prev, n = episode, stats.shape[0]
-            episode += n
-            recent.extend(stats["success"].tolist())
-            recent = recent[-100:]
-            learner.set_episode(episode)
-            with timer("updates"):
-                losses = learner.update(n)
-            if _due(prev, episode, cfg.eval.every) or episode >= total:  # the last one before the last progress line
-                with timer("evaluation"):
-                    last_eval = evaluate()
-            if logger is not None and _due(prev, episode, cfg.train.log_every):
-                logger.log_scalar("train/success_rate", sum(recent) / len(recent), step=episode)
-                for k, v in losses.items():
-                    if v.numel() == 1:  # some losses also return per-sample values (TD3's pred/target values)
-                        logger.log_scalar(f"train/{k}", float(v), step=episode)
-            progress.update(episode, train_success=sum(recent) / len(recent),
-                            test_success=last_eval.get("success_rate", float("nan")))
-            if _due(prev, episode, cfg.train.checkpoint_every) or (
-                    every_s > 0 and time.perf_counter() - last_checkpoint >= every_s):
-                checkpoint()
-            target = cfg.train.stop_at_success
-            stopped = (target is not None and last_eval.get("episode") == episode
-                       and last_eval["success_rate"] >= target)
-            if episode >= total or stopped:
-                break
-    progress.close()
+    try:  # (the bar's log redirection is undone however the loop ends)
+        if episode < total:
+            timer = timer or PhaseTimer(enabled=False)
+            if isinstance(learner.collector, HierarchicalCollector):
+                learner.collector.timer = timer
+            episodes = learner.episodes()
+            while True:
+                with timer("collect"):
+                    stats = next(episodes, None)
+                if stats is None:
+                    break
+                prev, n = episode, stats.shape[0]
+                episode += n
+                recent.extend(stats["success"].tolist())
+                recent = recent[-100:]
+                learner.set_episode(episode)
+                with timer("updates"):
+                    losses = learner.update(n)
+                if _due(prev, episode, cfg.eval.every) or episode >= total:  # the last one before the last progress line
+                    with timer("evaluation"):
+                        last_eval = evaluate()
+                if logger is not None and _due(prev, episode, cfg.train.log_every):
+                    logger.log_scalar("train/success_rate", sum(recent) / len(recent), step=episode)
+                    for k, v in losses.items():
+                        if v.numel() == 1:  # some losses also return per-sample values (TD3's pred/target values)
+                            logger.log_scalar(f"train/{k}", float(v), step=episode)
+                progress.update(episode, train_success=sum(recent) / len(recent),
+                                test_success=last_eval.get("success_rate", float("nan")))
+                if _due(prev, episode, cfg.train.checkpoint_every) or (
+                        every_s > 0 and time.perf_counter() - last_checkpoint >= every_s):
+                    checkpoint()
+                target = cfg.train.stop_at_success
+                stopped = (target is not None and last_eval.get("episode") == episode
+                           and last_eval["success_rate"] >= target)
+                if episode >= total or stopped:
+                    break
+    finally:
+        progress.close()
     if stopped:
         progress.log(f"stopped at episode {episode}: test success {last_eval['success_rate']:.3f} >= "
                      f"train.stop_at_success={cfg.train.stop_at_success}")

@@ -37,12 +37,18 @@ class Progress:
         self._last_line = start_episode
         self.log_file = Path(log_file) if log_file is not None else None
         self._bar = None
+        self._redirect = None
         if self.mode == "bar":
             # tqdm: the standard bar (elapsed, remaining, rate), one line redrawn in place
             from tqdm.auto import tqdm
+            from tqdm.contrib.logging import logging_redirect_tqdm
 
             self._bar = tqdm(total=total, initial=start_episode, file=self.stream, unit="ep", dynamic_ncols=True,
                              smoothing=0.05)
+            # console log lines while the bar is up (the first build of the compiled updates says so)
+            # print above it, not into its line; close() restores the handlers
+            self._redirect = logging_redirect_tqdm(tqdm_class=tqdm)
+            self._redirect.__enter__()
 
     def log(self, line: str):
         """Append ``line`` to the log file (if any), with the date and time."""
@@ -71,6 +77,9 @@ class Progress:
             self.stream.flush()
 
     def close(self):
+        if self._redirect is not None:
+            self._redirect.__exit__(None, None, None)
+            self._redirect = None
         if self._bar is not None:
             self._bar.close()
             self._bar = None
