@@ -87,3 +87,18 @@ def test_log_lines_print_above_the_bar_and_the_console_handler_comes_back(monkey
         root.setLevel(old_level)
     lines = [line for line in err.getvalue().replace("\r", "\n").split("\n") if "compiling something" in line]
     assert lines == ["compiling something"], err.getvalue()
+
+
+def test_time_left_follows_the_recent_rate_not_the_average(monkeypatch):
+    """A slow start (the first updates compiling) leaves the estimate once it is out of the window."""
+    # start at 0; 25 episodes by 20 s (a slow start), then 25 more every 2 s
+    _clock(monkeypatch, [0.0, 20.0, 22.0, 24.0, 26.0])
+    out = io.StringIO()
+    p = Progress(200, "lines", every=25, stream=out, eta_window=2)
+    for episode in (25, 50, 75, 100):
+        p.update(episode)
+    lines = out.getvalue().splitlines()
+    # the rate over the last 2 intervals between lines: line 1: 25 in 20 s, 175 left at 1.25 ep/s =
+    # 140 s; line 2: (0 s, 0)-(22 s, 50), 66 s; line 3: (20, 25)-(24, 75), 12.5 ep/s, 10 s; line 4: 8 s
+    assert [line.split(" left ")[1].split()[0] for line in lines] == ["2:20", "1:06", "0:10", "0:08"]
+    assert lines[-1].startswith("episode 100/200 3.8 ep/s elapsed 0:26")  # the rate shown is the run's average

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from datetime import datetime
 from pathlib import Path
 
@@ -24,17 +25,23 @@ def format_duration(seconds: float) -> str:
 class Progress:
     """``update(episode, **metrics)``; ``mode`` "auto" picks "bar" on a tty, else "lines"; "none"
     prints nothing. ``log_file``: a file that receives a line every ``every`` episodes whatever
-    the mode (appended: a resumed run continues its log). Each line gives the elapsed time of this
-    process and the estimated time left at its rate so far."""
+    the mode (appended: a resumed run continues its log). Each line gives this process's episodes
+    per second and elapsed time, and the time left at the rate over its last ``eta_window``
+    intervals between lines (from the start, until there are that many): a run's rate changes
+    (the first updates may compile for a while, episodes shorten as the agent learns), so the
+    recent rate predicts the rest better than the average (the bar's estimate is tqdm's, smoothed
+    likewise)."""
 
     def __init__(self, total: int, mode: str = "auto", every: int = 50, stream=None, start_episode: int = 0,
-                 log_file: str | Path | None = None):
+                 log_file: str | Path | None = None, eta_window: int = 4):
         self.stream = stream or sys.stderr
         if mode == "auto":
             mode = "bar" if getattr(self.stream, "isatty", lambda: False)() else "lines"
         self.mode, self.total, self.every = mode, total, max(1, every)
         self.t0, self.start = time.perf_counter(), start_episode
         self._last_line = start_episode
+        #: (time, episode) of the start and of the last lines, for the time left
+        self._recent = deque([(self.t0, start_episode)], maxlen=max(1, eta_window))
         self.log_file = Path(log_file) if log_file is not None else None
         self._bar = None
         self._redirect = None
@@ -57,17 +64,20 @@ class Progress:
                 f.write(f"[{datetime.now().isoformat(sep=' ', timespec='seconds')}] {line}\n")
 
     def update(self, episode: int, **metrics):
-        elapsed = time.perf_counter() - self.t0
-        done = episode - self.start
-        rate = done / max(elapsed, 1e-9)
+        now = time.perf_counter()
+        elapsed = now - self.t0
+        rate = (episode - self.start) / max(elapsed, 1e-9)
+        due = episode - self._last_line >= self.every or episode >= self.total
+        t_old, episode_old = self._recent[0]
+        recent_rate = (episode - episode_old) / max(now - t_old, 1e-9)
         # (B > 1 may end a few episodes past the total in its last tick: nothing is left then)
-        left = max(self.total - episode, 0) / rate if done > 0 else float("nan")
+        left = max(self.total - episode, 0) / recent_rate if episode > episode_old else float("nan")
         text = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
         line = (f"episode {episode}/{self.total} {rate:.1f} ep/s elapsed {format_duration(elapsed)} "
                 f"left {format_duration(left)} {text}")
-        due = episode - self._last_line >= self.every or episode >= self.total
         if due:
             self._last_line = episode
+            self._recent.append((now, episode))
             self.log(line)
         if self._bar is not None:
             self._bar.set_postfix_str(text, refresh=False)
