@@ -99,6 +99,28 @@ def _resume_run_dir(argv: list[str]) -> list[str]:
     return argv
 
 
+def _exit_without_teardown() -> None:
+    """End the process now that every run has written its files: the program's exit handlers run
+    (logging's flush, launchers' and loggers' shutdowns), non-daemon threads are waited for and the
+    standard streams flushed, as at a normal exit; what is skipped is the interpreter's teardown of
+    the modules torch, tensordict, torchrl, dynamo and inductor import, which takes 1-1.5 s of
+    every run on the 2-core machine after its last line (docs/speed.md, "A faster exit")."""
+    import atexit
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.main_thread() and not thread.daemon:
+            thread.join()
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_handlers is None:  # (not CPython: exit as usual)
+        return
+    run_exit_handlers()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
 if __name__ == "__main__":
     sys.argv = [sys.argv[0], *_resume_run_dir(sys.argv[1:])]
-    main()
+    main()  # (a failure exits through SystemExit, the usual way)
+    _exit_without_teardown()

@@ -454,3 +454,23 @@ def test_checkpoints_are_written_by_time(tmp_path, monkeypatch, minutes, expect_
         assert len(saved) >= 3 and saved == sorted(saved) and saved[0] < 12, saved
     else:
         assert saved == [12]
+
+
+def test_the_program_exits_after_its_exit_handlers_and_threads_without_teardown(tmp_path):
+    """``train.py`` ends with ``_exit_without_teardown``: exit handlers run and non-daemon threads
+    finish (as at a normal exit), buffered output is flushed, the exit status is 0."""
+    marker = tmp_path / "thread_done"
+    code = "\n".join([
+        "import atexit, sys, threading, time",
+        "import train",
+        "atexit.register(lambda: print('exit handler ran'))",
+        f"threading.Thread(target=lambda: (time.sleep(0.3), open({str(marker)!r}, 'w').close())).start()",
+        "sys.stdout.write('buffered, no newline')",
+        "train._exit_without_teardown()",
+        "print('not reached')",
+    ])
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.startswith("buffered, no newline") and "exit handler ran" in res.stdout
+    assert "not reached" not in res.stdout
+    assert marker.exists()

@@ -145,5 +145,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                "episodes": episode, "env_steps": learner.env_steps, "wall_time_s": w,
                "episodes_per_s": episode / w if w > 0 else float("nan"), "success_auc": auc, "updates": learner.updates}
     write_summary(run_dir / "summary.json", summary)
+    if logger is not None:
+        logger.close()  # torchrl's flush and close (tensorboard's writer, wandb's run), not left to teardown
     progress.log(f"done: {episode} episodes, test success {summary['success_rate']:.3f}, {w:.1f} s")
     return summary
