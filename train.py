@@ -100,20 +100,22 @@ def _resume_run_dir(argv: list[str]) -> list[str]:
 
 
 def _exit_without_teardown() -> None:
-    """End the process now that every run has written its files: the program's exit handlers run
-    (logging's flush, launchers' and loggers' shutdowns), non-daemon threads are waited for and the
-    standard streams flushed, as at a normal exit; what is skipped is the interpreter's teardown of
-    the modules torch, tensordict, torchrl, dynamo and inductor import, which takes 1-1.5 s of
-    every run on the 2-core machine after its last line (docs/speed.md, "A faster exit")."""
+    """End the process now that every run has written its files, with the first two steps of
+    CPython's own exit, in its order: ``threading._shutdown`` (the threading exit hooks, e.g. the
+    shutdown of a launcher's or compiler's worker pools, then a wait for non-daemon threads) and the
+    ``atexit`` handlers (logging's flush, loggers' shutdowns); then the standard streams are
+    flushed and the process ends. What is skipped is the interpreter's teardown of the modules
+    torch, tensordict, torchrl, dynamo and inductor import: 1-1.5 s of every run on the 2-core
+    machine after its last line (docs/speed.md, "A faster exit"). Where either step is missing
+    (not CPython), the process exits as usual."""
     import atexit
     import threading
 
-    for thread in threading.enumerate():
-        if thread is not threading.main_thread() and not thread.daemon:
-            thread.join()
+    shutdown_threads = getattr(threading, "_shutdown", None)
     run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
-    if run_exit_handlers is None:  # (not CPython: exit as usual)
+    if shutdown_threads is None or run_exit_handlers is None:
         return
+    shutdown_threads()
     run_exit_handlers()
     sys.stdout.flush()
     sys.stderr.flush()

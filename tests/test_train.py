@@ -458,18 +458,22 @@ def test_checkpoints_are_written_by_time(tmp_path, monkeypatch, minutes, expect_
 
 def test_the_program_exits_after_its_exit_handlers_and_threads_without_teardown(tmp_path):
     """``train.py`` ends with ``_exit_without_teardown``: exit handlers run and non-daemon threads
-    finish (as at a normal exit), buffered output is flushed, the exit status is 0."""
+    finish (as at a normal exit), worker pools whose shutdown is a threading exit hook included
+    (a ``concurrent.futures`` pool, as a launcher or the compiler may leave), buffered output is
+    flushed, the exit status is 0."""
     marker = tmp_path / "thread_done"
     code = "\n".join([
         "import atexit, sys, threading, time",
+        "from concurrent.futures import ThreadPoolExecutor",
         "import train",
         "atexit.register(lambda: print('exit handler ran'))",
         f"threading.Thread(target=lambda: (time.sleep(0.3), open({str(marker)!r}, 'w').close())).start()",
+        "pool = ThreadPoolExecutor(2); pool.submit(time.sleep, 0.1)  # kept, never shut down",
         "sys.stdout.write('buffered, no newline')",
         "train._exit_without_teardown()",
         "print('not reached')",
     ])
-    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=30)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.startswith("buffered, no newline") and "exit handler ran" in res.stdout
     assert "not reached" not in res.stdout
