@@ -87,7 +87,6 @@ class Space:
         self._angle_mask[list(self.angle_dims)] = True
         if self.discrete:  # cached: index() runs on every env step (visited goals, reachability)
             self._keys = CellKeys(self.low, self.high)
-            self._cells = self._keys.cells
 
     @property
     def dim(self) -> int:
@@ -97,7 +96,7 @@ class Space:
     def cells(self) -> tuple[int, ...]:
         """Number of cells per dimension (discrete spaces)."""
         self._require_discrete("cells")
-        return self._cells
+        return self._keys.cells
 
     @property
     def n_cells(self) -> int:
