@@ -18,7 +18,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical
 
 from .base import GoalEnv
-from .goal_space import Space
+from .goal_space import CellKeys, Space
 
 __all__ = ["SimpleMiniGridEnv", "fourrooms_walls", "LAYOUTS"]
 
@@ -91,10 +91,12 @@ class SimpleMiniGridEnv(GoalEnv):
             x, y, d, a = torch.meshgrid(*(torch.arange(n, device=self.device) for n in (size, size, 4, 3)), indexing="ij")
             states = torch.stack([x, y, d], -1).reshape(-1, 3).float()
             self._next_state = self._transition(states, a.reshape(-1))
-            self._key_strides = torch.tensor([size * 12, 12, 3], dtype=torch.long, device=self.device)
+            # the table's key of (state, action): the state's cell key (x, y, dir) times 3 plus the action
+            self._cell_keys = CellKeys(torch.zeros(3, device=self.device),
+                                       torch.tensor([size - 1.0, size - 1.0, 3.0], device=self.device))
             # per (state, action) key: the next state's key and its position (a step is then three
             # look-ups); the key of the current state is kept between steps (_table_key, below)
-            self._next_key = (self._next_state.long() * self._key_strides).sum(-1)
+            self._next_key = self._cell_keys(self._next_state) * 3
             self._next_pos = self._next_state[:, :2].contiguous()
         #: the current state's table key, and the state tensor it belongs to: a plain dict, so the
         #: step updates it without nn.Module's __setattr__. The env replaces ``_state`` and never
@@ -153,7 +155,7 @@ class SimpleMiniGridEnv(GoalEnv):
             raise ValueError(f"SimpleMiniGridEnv: actions must be 0 (left), 1 (right) or 2 (forward), got {bad.tolist()}")
         if self._next_state is not None:
             keys = self._table_key
-            key = keys["key"] if keys["state"] is self._state else (self._state.long() * self._key_strides).sum(-1)
+            key = keys["key"] if keys["state"] is self._state else self._cell_keys(self._state) * 3
             idx = key + action
             self._state = state = self._next_state[idx]
             keys["state"], keys["key"] = state, self._next_key[idx]
