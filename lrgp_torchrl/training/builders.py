@@ -3,9 +3,10 @@ reachability and visited-goal tables, and the collectors. The training loop only
 from __future__ import annotations
 
 import torch
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 
+from ..data.storage import GatherTensorStorage
 from ..envs import make_env
 from ..modules.agents import make_agent
 from ..modules.exploration import EpsilonSchedule
@@ -61,9 +62,10 @@ def build_high_agent(cfg, env):
 
 def build_buffer(acfg, device, transform=None) -> ReplayBuffer:
     """A uniform replay buffer of ``acfg.buffer_size`` transitions (TorchRL's
-    LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking), with an optional
+    LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking, here with its
+    cheaper batch read, :class:`~lrgp_torchrl.data.GatherTensorStorage`), with an optional
     write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`)."""
-    return ReplayBuffer(storage=LazyTensorStorage(int(acfg.buffer_size), device=device),
+    return ReplayBuffer(storage=GatherTensorStorage(int(acfg.buffer_size), device=device),
                         sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform)
 
 
