@@ -240,8 +240,8 @@ class MLPReachability:
     from each class (the classes are very imbalanced). ``query`` thresholds the probability at 0.5.
 
     Inputs are encoded per dimension: angle dimensions as (cos, sin), bounded dimensions scaled
-    to [-1, 1], others raw. Data live in two torchrl ``ReplayBuffer``\\ s (``LazyTensorStorage`` of
-    ``capacity`` pairs each).
+    to [-1, 1], others raw. Data live in two torchrl ``ReplayBuffer``\\ s of ``capacity`` pairs
+    each (on a ``LazyTensorStorage``: :class:`~lrgp_torchrl.data.GatherTensorStorage`).
     """
 
     #: the collector feeds it the (start, goal) of runs that missed their goal
@@ -249,8 +249,10 @@ class MLPReachability:
 
     def __init__(self, state_space: Space, goal_space: Space, hidden=(128, 128), lr: float = 3e-4,
                  capacity: int = 100_000, device="cpu"):
-        from torchrl.data import LazyTensorStorage, ReplayBuffer
+        from torchrl.data import ReplayBuffer
         from torchrl.modules import MLP
+
+        from .storage import GatherTensorStorage
 
         self.state_space, self.goal_space = state_space, goal_space
         self.device = torch.device(device)
@@ -264,8 +266,8 @@ class MLPReachability:
         self.network = MLP(in_features=in_features, out_features=1, num_cells=list(hidden),
                            activation_class=nn.ReLU, device=self.device)
         self.optimizer = torch.optim.Adam(self.network.parameters(), lr=lr)
-        self._positives = ReplayBuffer(storage=LazyTensorStorage(capacity, device=self.device))
-        self._negatives = ReplayBuffer(storage=LazyTensorStorage(capacity, device=self.device))
+        self._positives = ReplayBuffer(storage=GatherTensorStorage(capacity, device=self.device))
+        self._negatives = ReplayBuffer(storage=GatherTensorStorage(capacity, device=self.device))
 
     def __len__(self) -> int:
         """Number of stored positive pairs."""
