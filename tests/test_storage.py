@@ -62,7 +62,8 @@ def test_the_fast_path_is_taken_for_sampled_indices(monkeypatch):
 def test_other_reads_are_the_stock_ones():
     stock, gather = _pair(100, [_transitions(40)])
     for index in (3, slice(2, 9), torch.tensor([-1, -40, 0]), torch.arange(40) % 2 == 0,
-                  torch.tensor([[1, 2], [3, 4]]), torch.tensor([], dtype=torch.long)):
+                  torch.tensor([[1, 2], [3, 4]]), torch.tensor([], dtype=torch.long),
+                  torch.tensor([1, 5, 5], dtype=torch.int32)):
         _assert_same(stock.storage.get(index), gather.storage.get(index))
     # an index past the filled rows fails as the stock read does (not the unwritten rows' zeros)
     for rb in (stock, gather):
