@@ -161,6 +161,8 @@ class ExplorationConfig:
 
 @dataclass
 class TrainConfig:
+    #: training episodes; with B parallel episodes a run stops at the first tick at which at least this
+    #: many have ended (up to B - 1 more; the episodes still running then are not counted)
     episodes: int = 5000
     #: parallel training episodes (B); conf/config.yaml sets it to env.num_envs; the thesis's protocol is 1
     num_envs: int = 16
