@@ -91,3 +91,11 @@ def test_machine_module_does_not_import_torch():
     code = "import sys, lrgp_torchrl.utils.machine as m; m.usable_cores(); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_describe_machine_names_the_usable_cores_when_fewer(monkeypatch):
+    monkeypatch.setattr(machine.os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(machine, "usable_cores", lambda: 2)
+    assert "64 cores (2 usable)" in machine.describe_machine()
+    monkeypatch.setattr(machine, "usable_cores", lambda: 64)
+    assert "64 cores, torch" in machine.describe_machine()

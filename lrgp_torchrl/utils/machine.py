@@ -31,10 +31,13 @@ def cpu_model() -> str:
 
 
 def describe_machine() -> str:
-    """E.g. ``"AMD EPYC, 2 cores, torch 2.13.0+cpu"`` (plus the GPU's name where CUDA is available)."""
+    """E.g. ``"AMD EPYC, 2 cores, torch 2.13.0+cpu"`` (plus the GPU's name where CUDA is available);
+    ``"64 cores (2 usable)"`` where the affinity mask or a cgroup quota leaves the process fewer."""
     import torch
 
-    parts = [cpu_model(), f"{os.cpu_count()} cores", f"torch {torch.__version__}"]
+    cores, usable = os.cpu_count(), usable_cores()
+    parts = [cpu_model(), f"{cores} cores" + (f" ({usable} usable)" if cores and usable < cores else ""),
+             f"torch {torch.__version__}"]
     if torch.cuda.is_available():
         parts.append(f"GPU {torch.cuda.get_device_name(0)}")
     return ", ".join(parts)
