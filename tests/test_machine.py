@@ -82,6 +82,11 @@ def test_more_threads_than_cores_warns_once_and_sets_them(monkeypatch, caplog):
             assert machine.set_torch_threads(0) == 2  # auto: the usable cores, no warning
             assert machine.set_torch_threads(2) == 2
         assert not [r for r in caplog.records if r.levelno == logging.WARNING]
+        with caplog.at_level(logging.WARNING, logger=machine.__name__):
+            assert machine.set_torch_threads(2, jobs_side_by_side=2) == 2  # 2 jobs x 2 threads on 2 cores
+            assert machine.set_torch_threads(0, jobs_side_by_side=2) == 1  # auto: one each, no warning
+        warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+        assert len(warnings) == 1 and "threads=2 in each of 2 jobs side by side" in warnings[0]
     finally:
         torch.set_num_threads(before)
 

@@ -118,15 +118,18 @@ _warned: set = set()
 def set_torch_threads(requested: int, jobs_side_by_side: int = 1) -> int:
     """Set torch's intra-op threads to ``requested``, or with 0 (the ``threads`` config's auto) to
     :func:`auto_threads`; returns the number set. The one place ``threads=0`` is resolved. More
-    threads than :func:`usable_cores` are set as asked, with a warning (once per number): they
-    contend for the cores (4 threads on 2 cores: a FourRooms episode 1.8x slower, docs/speed.md)."""
+    threads than :func:`usable_cores` (over all ``jobs_side_by_side`` jobs) are set as asked, with a
+    warning (once per number): they contend for the cores (4 threads on 2 cores: a FourRooms episode
+    1.8x slower, docs/speed.md)."""
     import torch
 
-    n = int(requested) or auto_threads(jobs_side_by_side)
+    jobs = max(1, int(jobs_side_by_side))
+    n = int(requested) or auto_threads(jobs)
     cores = usable_cores()
-    if n > cores and n not in _warned:
-        _warned.add(n)
-        _log.warning("threads=%d is more than the %d core(s) this process may use: torch's threads will contend "
-                     "for them and run slower (threads=0 picks %d)", n, cores, auto_threads(jobs_side_by_side))
+    if n * jobs > cores and (n, jobs) not in _warned:
+        _warned.add((n, jobs))
+        each = f" in each of {jobs} jobs side by side" if jobs > 1 else ""
+        _log.warning("threads=%d%s is more than the %d core(s) this process may use: torch's threads will contend "
+                     "for them and run slower (threads=0 picks %d)", n, each, cores, auto_threads(jobs))
     torch.set_num_threads(n)
     return n
