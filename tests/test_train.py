@@ -478,3 +478,43 @@ def test_the_program_exits_after_its_exit_handlers_and_threads_without_teardown(
     assert res.stdout.startswith("buffered, no newline") and "exit handler ran" in res.stdout
     assert "not reached" not in res.stdout
     assert marker.exists()
+
+
+def test_a_crash_in_training_closes_the_logger_and_propagates(tmp_path, monkeypatch):
+    # tensorboard's writer holds up to two minutes of scalars in memory: a run that dies must flush them
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.training import loop
+
+    register_configs()
+
+    class Recorder:
+        def __init__(self):
+            self.scalars, self.closed = [], 0
+
+        def log_scalar(self, name, value, step=None):
+            self.scalars.append((name, step))
+
+        def close(self):
+            self.closed += 1
+
+    recorder = Recorder()
+    monkeypatch.setattr(loop, "make_logger", lambda *args, **kwargs: recorder)
+    calls = {"n": 0}
+    update = loop.LRGPLearner.update
+
+    def failing_update(self, n):
+        calls["n"] += 1
+        if calls["n"] == 15:
+            raise RuntimeError("boom")
+        return update(self, n)
+
+    monkeypatch.setattr(loop.LRGPLearner, "update", failing_update)
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[*BASE, *GRID, *TINY, "logger=csv"])
+    validate_all(cfg)
+    with pytest.raises(RuntimeError, match="boom"):
+        loop.train(cfg, tmp_path)
+    assert recorder.closed == 1
+    assert ("eval/success_rate", 10) in recorder.scalars  # what was logged before the crash

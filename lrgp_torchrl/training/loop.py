@@ -128,6 +128,16 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                            and last_eval["success_rate"] >= target)
                 if episode >= total or stopped:
                     break
+    except BaseException:
+        # a crash or Ctrl-C: flush what the torchrl logger holds (tensorboard's writer keeps up to two
+        # minutes of scalars in memory) before the error propagates; the checkpoint by time bounds
+        # the training lost
+        if logger is not None:
+            try:
+                logger.close()
+            except Exception:  # noqa: BLE001  (the original error is the one to report)
+                pass
+        raise
     finally:
         progress.close()
     if stopped:
