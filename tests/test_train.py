@@ -518,3 +518,19 @@ def test_a_crash_in_training_closes_the_logger_and_propagates(tmp_path, monkeypa
         loop.train(cfg, tmp_path)
     assert recorder.closed == 1
     assert ("eval/success_rate", 10) in recorder.scalars  # what was logged before the crash
+
+
+def test_fewer_episodes_than_parallel_ones_says_so(tmp_path):
+    out = run_train(*GRID, *SMALL, "train.episodes=3", "train.num_envs=4", "eval.every=0", "eval.episodes=2",
+                    run_dir=tmp_path)
+    assert out.returncode == 0, out.stderr
+    log = (tmp_path / "train.log").read_text()
+    assert "note: 3 episode(s) to go with 4 in parallel (train.num_envs)" in log
+    assert "train.num_envs=3 runs exactly as many" in log
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert 3 <= summary["episodes"] <= 6
+    # a budget of at least B episodes says nothing
+    out = run_train(*GRID, *SMALL, "train.episodes=4", "train.num_envs=4", "eval.every=0", "eval.episodes=2",
+                    run_dir=tmp_path / "b")
+    assert out.returncode == 0, out.stderr
+    assert "note:" not in (tmp_path / "b" / "train.log").read_text()
