@@ -62,7 +62,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
                  f"on {cfg.env.name}, seed {seed}, {total} episodes; {describe_machine()}, {cfg.threads} torch "
                  f"thread(s)")  # wall times compare only on one machine (docs/speed.md, "Two CPU models")
     B = int(cfg.train.num_envs)
-    if total - episode < B:
+    if 0 < total - episode < B:
         # the B episodes run side by side: the run stops at the first tick at which `total` have ended
         progress.log(f"note: {total - episode} episode(s) to go with {B} in parallel (train.num_envs): the run stops "
                      f"at the first tick at which at least {total} have ended, up to {B - 1} more; "
