@@ -44,6 +44,31 @@ def test_a_stored_function_is_loaded_keyed_and_rebuilt_when_unreadable(tmp_path,
     assert path.read_bytes() != b"not a compiled function"
 
 
+def test_each_torch_thread_count_has_its_own_stored_function(tmp_path, monkeypatch):
+    """The compiled function's guards check torch's thread count: one stored at 2 threads refused
+    every call at 1, so a run with another thread count traced its updates again at every start."""
+    monkeypatch.setenv(compile_cache.ENV, str(tmp_path))
+    x, w = torch.randn(4, 3), torch.randn(3, 2)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        at2 = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+        torch.set_num_threads(1)
+        with pytest.raises(RuntimeError):  # what the key guards against: the 2-thread function refuses
+            at2(x, w, 2.0)
+        at1 = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))  # a file of its own, built
+        assert len(list(tmp_path.glob("_affine-*.bin"))) == 2
+        torch.testing.assert_close(at1(x, w, 2.0), _affine(x, w, 2.0))
+        loaded1 = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))  # later: loaded, and it runs
+        torch.testing.assert_close(loaded1(x, w, 2.0), _affine(x, w, 2.0))
+        torch.set_num_threads(2)
+        loaded2 = compile_cache.load_or_build(_affine, COMPILE, (x, w, 2.0))
+        torch.testing.assert_close(loaded2(x, w, 2.0), _affine(x, w, 2.0))
+        assert len(list(tmp_path.glob("_affine-*.bin"))) == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_the_cache_can_be_switched_off_and_refuses_what_it_cannot_key(monkeypatch):
     monkeypatch.setenv(compile_cache.ENV, "0")
     assert compile_cache.cache_dir() is None

@@ -7,7 +7,7 @@ few seconds of every run's start-up on the 2-core machine. ``torch.compile(fn).a
 (torch 2.13, marked experimental there) returns a compiled function that can be saved and loaded
 without tracing, and whose guards still check every call's inputs (shapes, dtypes, the plain values
 it specialised on). :func:`load_or_build` keeps one file per function, argument signature, torch
-build and CPU under :func:`cache_dir` and returns None whenever anything fails, so that the caller
+build, CPU and torch thread count under :func:`cache_dir` and returns None whenever anything fails, so that the caller
 falls back to the ordinary ``torch.compile`` path: a run never depends on this cache.
 
 Only for pure functions of tensors and plain values, defined at module level (no modules or
@@ -63,8 +63,13 @@ def signature(value):
 
 def _key(fn: Callable, compile_kwargs: dict, args: tuple) -> str:
     source = hashlib.sha256(Path(inspect.getsourcefile(fn)).read_bytes()).hexdigest()
+    # torch's intra-op thread count too: the compiled function's guards check it (inductor builds
+    # its CPU kernels for the number of threads), so a function stored at 2 threads refuses every
+    # call at 1 and the run falls back to tracing it again (docs/speed.md, "Threads and the cores a
+    # run has")
     parts = (fn.__module__, fn.__qualname__, source, torch.__version__, sys.version_info[:2], platform.machine(),
-             torch.backends.cpu.get_cpu_capability(), repr(sorted(compile_kwargs.items())), signature(args))
+             torch.backends.cpu.get_cpu_capability(), torch.get_num_threads(), repr(sorted(compile_kwargs.items())),
+             signature(args))
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
 
 
