@@ -21,8 +21,7 @@ import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from lrgp_torchrl.config import (ConfigError, parallel_levels_reason, register_configs, resolve_resume,  # noqa: E402
-                                 validate_all)
+from lrgp_torchrl.config import ConfigError, register_configs, resolve_resume, validate_all  # noqa: E402
 
 register_configs()
 
@@ -41,11 +40,6 @@ def main(cfg: DictConfig) -> float:
     from lrgp_torchrl.utils import set_torch_threads
 
     cfg.threads = set_torch_threads(cfg.threads, _jobs_side_by_side(hc))
-    reason = parallel_levels_reason(cfg, cfg.threads) if cfg.train.parallel_levels else None
-    if reason is not None:  # threads=0 gave fewer than two threads (the rest was validated above)
-        print(f"error: config error at 'train.parallel_levels': true, but {reason}", file=sys.stderr)
-        _discard_unused_run_dir(hc.runtime.output_dir)
-        raise SystemExit(2)
     from lrgp_torchrl.training.loop import train
 
     try:

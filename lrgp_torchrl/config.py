@@ -14,8 +14,7 @@ from typing import Any, Optional
 
 from omegaconf import MISSING
 
-__all__ = ["Config", "validate", "register_configs", "ConfigError", "uses_her", "load_saved_config",
-           "parallel_levels_reason"]
+__all__ = ["Config", "validate", "register_configs", "ConfigError", "uses_her", "load_saved_config"]
 
 # the choices live in lrgp_torchrl/choices.py (torch-free), shared with the code that acts on them
 from .choices import (AGENT_ALGORITHMS as AGENTS, BUILTIN_ENVS, CONTINUOUS_ACTION_AGENTS,  # noqa: E402
@@ -177,12 +176,6 @@ class TrainConfig:
     #: stop after the first evaluation whose test success rate is at least this (null: never);
     #: for time-to-target measurements (SB3's StopTrainingOnRewardThreshold)
     stop_at_success: Optional[float] = None
-    #: LRGP: run the high level's updates in a second thread beside the low level's, each level's
-    #: torch ops at threads // 2 intra-op threads (the high level's replay sampling and update noise
-    #: come from generators of its own, so runs stay reproducible). null (default): wherever it can
-    #: (at least 2 threads, and a high agent whose update takes a generator: ddqn, ddpg, or sac on the
-    #: fused update path); true: it must (a config error where it cannot); false: one level after the other
-    parallel_levels: Optional[bool] = None
 
 
 @dataclass
@@ -301,10 +294,6 @@ def validate(cfg, choices: dict | None = None) -> None:
         _fail("train.stop_at_success", f"must be in (0, 1] or null, got {cfg.train.stop_at_success}")
     if cfg.train.stop_at_success is not None and cfg.eval.every == 0:
         _fail("train.stop_at_success", "needs evaluations during training (eval.every > 0)")
-    if cfg.train.parallel_levels:
-        reason = parallel_levels_reason(cfg, cfg.threads or None)
-        if reason is not None:
-            _fail("train.parallel_levels", f"true, but {reason}; set it to null (where it can) or false")
     _positive("eval.every", cfg.eval.every, allow_zero=True)
     _positive("eval.episodes", cfg.eval.episodes)
     _choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
@@ -375,25 +364,6 @@ def validate(cfg, choices: dict | None = None) -> None:
                                         f"{cfg.agent[level].algorithm!r}")
     if facts is not None:
         _check_env_facts(cfg, facts)
-
-
-def parallel_levels_reason(cfg, threads: int | None) -> str | None:
-    """Why LRGP's two levels' updates cannot run side by side (``train.parallel_levels``) for
-    ``cfg`` with ``threads`` torch threads (None: not known yet, ``threads=0`` before it is
-    resolved), or None if they can. Torch-free: validation calls it before torch loads; the learner
-    checks the built high agent too (:attr:`lrgp_torchrl.modules.Agent.draws_from_generator`)."""
-    if cfg.algorithm != "lrgp":
-        return f"algo={cfg.algorithm} has one level"
-    if threads is not None and threads < 2:
-        return f"it needs at least 2 torch threads (one per level), and this run has {threads}"
-    high = cfg.agent.high
-    if high.algorithm == "td3" or (high.algorithm == "sac" and high.update_path != "fused"):
-        path = "" if high.algorithm == "td3" else f" on update_path={high.update_path}"
-        return (f"the high agent's {high.algorithm} update{path} draws from torch's global generator, which the "
-                f"low level's thread shares (agent.high=ddqn, ddpg, or sac with update_path=fused can)")
-    if high.updates_per_episode == 0 or cfg.agent.low.updates_per_episode == 0:
-        return "a level does no updates (agent.*.updates_per_episode=0)"
-    return None
 
 
 def _check_env_facts(cfg, facts) -> None:
@@ -471,7 +441,7 @@ def validate_all(cfg, choices: dict | None = None) -> None:
 
 #: the keys a resume may override: how long, how often to evaluate / checkpoint / report, threads
 RESUME_OVERRIDABLE = ("train.episodes", "train.checkpoint_every", "train.checkpoint_minutes", "train.progress", "train.log_every",
-                      "train.stop_at_success", "train.parallel_levels",
+                      "train.stop_at_success",
                       "eval.every", "threads", "logger.kwargs",
                       # evaluation-only rules: they change no training state
                       "lrgp.test_retry", "lrgp.retry_noise")

@@ -77,14 +77,6 @@ BAD_VALUES = {
     "ddqn_her_on_pendulum": (["algo=ddqn_her", "env=pendulum"], "algorithm"),
     "update_path_unknown": (["agent.low.update_path=faster"], "agent.low.update_path"),
     "flat_agent_not_the_algo": (["algo=sac", "env=pendulum", "agent.low.algorithm=td3"], "agent.low.algorithm"),
-    # train.parallel_levels=true where the two levels' updates cannot run side by side
-    "parallel_levels_flat": (["algo=ddqn_her", "train.parallel_levels=true"], "train.parallel_levels"),
-    "parallel_levels_one_thread": (["threads=1", "train.parallel_levels=true"], "train.parallel_levels"),
-    "parallel_levels_td3": (["agent.high=td3", "train.parallel_levels=true"], "train.parallel_levels"),
-    "parallel_levels_stock_sac": (["agent.high.update_path=lean", "train.parallel_levels=true"],
-                                  "train.parallel_levels"),
-    "parallel_levels_no_updates": (["agent.low.updates_per_episode=0", "train.parallel_levels=true"],
-                                   "train.parallel_levels"),
 }
 
 

@@ -1,11 +1,7 @@
 """Behaviour unchanged by refactors: a fixed-seed LRGP run and a fixed-seed flat DDQN+HER run
 write the ``eval.csv`` that the same commands wrote at commit 00f6de8 (before the 2026-12-17
 changes: torch-free config validation, the choices module, fused learned alpha, test-time rules,
-time-based checkpoints), every column but ``wall_time_s``. ``lrgp_empty5.csv`` was recorded again on
-2026-12-22, when the high level's replay sampling and SAC noise moved from torch's global generator to
-generators of their own (``train.parallel_levels``): a change of random streams only; with both
-pointed back at the global generator the new code wrote the old file exactly (docs/speed.md, "The two
-levels' updates side by side").
+time-based checkpoints), every column but ``wall_time_s``.
 
 Floating-point results depend on the CPU's kernels (docs/speed.md, "Two CPU models": one seed is
 not the same run on two CPU models), so the comparison runs only on the CPU model the files were

@@ -238,17 +238,6 @@ def test_resume_gives_identical_evaluations(tmp_path):
     assert int(rows[1]["low_buffer"]) == 2000
 
 
-def test_resume_with_the_two_levels_updates_side_by_side(tmp_path):
-    """``train.parallel_levels`` at two threads: 100 episodes in one go == 50, then a resume (the
-    high level's own generators, of its replay sampling and its SAC noise, come from the
-    checkpoint); the run's log says how its threads are shared out."""
-    overrides = [*GRID, *SMALL, "threads=2", "train.parallel_levels=true", "eval.every=25", "eval.episodes=5",
-                 "agent.high.updates_per_episode=2", "agent.low.updates_per_episode=2"]
-    _check_resume(tmp_path, overrides, half=50, full=100, every=25, repeat=True)
-    log = (tmp_path / "uninterrupted" / "train.log").read_text()
-    assert "2 torch threads: the two levels' updates side by side, 1 each" in log
-
-
 def test_resume_flat_baseline_mid_episode(tmp_path):
     """DDQN+HER on the stock Collector with 4 parallel envs: the checkpoint falls while 3 episodes
     are in progress (the collector's carrier, the envs' state and HER's pending steps resume)."""

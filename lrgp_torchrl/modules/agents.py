@@ -71,8 +71,6 @@ class Agent(nn.Module):
         optimizer: AdamW over the loss module's parameters.
         target_updater: the ``SoftUpdate`` of the loss module's target networks.
         update_count: gradient steps taken.
-        generator: the source of an update's random draws (SAC's reparameterisation noise), or
-            None for torch's global generator (:meth:`set_generator`).
 
     Use :func:`make_agent` to build one.
     """
@@ -88,7 +86,6 @@ class Agent(nn.Module):
         self.action_spec = action_spec
         self.egreedy = egreedy
         self.update_count = 0
-        self.generator: torch.Generator | None = None
         if not isinstance(policy_delay, int) or policy_delay < 1:
             raise ValueError(f"policy_delay must be a positive integer, got {policy_delay!r}")
         self.policy_delay = policy_delay
@@ -185,31 +182,6 @@ class Agent(nn.Module):
             return (self.policy if explore else self.greedy)(td)
 
     # --- learning --------------------------------------------------------------------------------
-    @property
-    def draws_from_generator(self) -> bool:
-        """Whether every random draw of an update can come from :attr:`generator`: DDQN and DDPG
-        updates draw nothing, the fused SAC update its noise; the stock SAC and TD3 losses draw
-        from torch's global generator (their distributions and target noise take no generator)."""
-        return self.algorithm in ("ddqn", "ddpg") or (self._fused is not None and self.algorithm == "sac")
-
-    def set_generator(self, generator: torch.Generator | None) -> None:
-        """Draw the updates' random numbers from ``generator`` (None: torch's global generator),
-        so that this agent's updates can run beside other work that uses the global one (LRGP's
-        two levels' updates side by side, :class:`~lrgp_torchrl.training.LRGPLearner`). Its state
-        is part of the agent's ``state_dict``.
-
-        Raises:
-            ValueError: for an agent whose update draws from the global generator
-                (:attr:`draws_from_generator` is False).
-        """
-        if generator is not None:
-            if not isinstance(generator, torch.Generator):
-                raise TypeError(f"{self.name}: generator must be a torch.Generator or None, got {type(generator).__name__}")
-            if not self.draws_from_generator:
-                raise ValueError(f"{self.name}: the {self.algorithm} update on this path draws from torch's global "
-                                 f"generator (only DDQN, DDPG and the fused SAC update take a generator)")
-        self.generator = generator
-
     def _loss_backward_eager(self, batch: TensorDictBase, with_actor: bool = True):
         losses = self.loss_module(batch)
         total = sum(v for k, v in losses.items() if k.startswith("loss") and (with_actor or k != "loss_actor"))
@@ -234,10 +206,7 @@ class Agent(nn.Module):
             batch.set(("next", "desired_goal"), goal)
         with_actor = self.policy_delay == 1 or (self.update_count + 1) % self.policy_delay == 0
         self.optimizer.zero_grad(set_to_none=True)
-        if self._fused is not None:
-            losses, total = self._fused(batch, with_actor, self.generator)
-        else:  # a stock loss: a generator is only set where it draws nothing (draws_from_generator)
-            losses, total = self._loss_backward(batch, with_actor)
+        losses, total = self._loss_backward(batch, with_actor)
         if self.check_every == 1:
             if not bool(torch.isfinite(total)):
                 self._raise_non_finite(self.update_count + 1, losses)
@@ -275,16 +244,11 @@ class Agent(nn.Module):
 
     # --- checkpoints -----------------------------------------------------------------------------
     def get_extra_state(self):
-        state = {"optimizer": self.optimizer.state_dict(), "update_count": self.update_count}
-        if self.generator is not None:
-            state["generator"] = self.generator.get_state()
-        return state
+        return {"optimizer": self.optimizer.state_dict(), "update_count": self.update_count}
 
     def set_extra_state(self, state):
         self.optimizer.load_state_dict(state["optimizer"])
         self.update_count = int(state["update_count"])
-        if self.generator is not None and state.get("generator") is not None:
-            self.generator.set_state(state["generator"])
 
     def extra_repr(self) -> str:
         return f"name={self.name!r}, algorithm={self.algorithm!r}, update_count={self.update_count}"

@@ -241,9 +241,7 @@ class FusedDDQN:
             action = torch.where(explore_mask, uniform, greedy)
         return {"action": action, "action_value": q, "chosen_action_value": q.gather(-1, greedy.unsqueeze(-1))}
 
-    def __call__(self, batch: TensorDictBase, with_actor: bool = True, generator: torch.Generator | None = None):
-        """DDQN's loss of ``batch`` and its gradients (``generator``: unused, a DDQN update draws
-        nothing; the same signature as :meth:`FusedSAC.__call__`)."""
+    def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         with torch.no_grad():
             loss, grads = self._compute(self.online, self.target, obs, nobs, action, reward, terminated,
@@ -385,15 +383,14 @@ class FusedSAC:
         u = torch.addcmul(mean, std, torch.randn(mean.shape, device=mean.device, dtype=mean.dtype)) if explore else mean
         return {"action": torch.addcmul(nets.loc, safe_tanh(u), nets.half), "loc": mean, "scale": std}
 
-    def __call__(self, batch: TensorDictBase, with_actor: bool = True, generator: torch.Generator | None = None):
+    def __call__(self, batch: TensorDictBase, with_actor: bool = True):
         """The losses of ``batch`` and their gradients, written into the parameters' ``.grad``
-        (computed by hand, see :func:`_sac_compute`); returns ``(losses, total)`` like the stock path.
-        ``generator``: the source of the reparameterisation noise (default: torch's global one)."""
+        (computed by hand, see :func:`_sac_compute`); returns ``(losses, total)`` like the stock path."""
         obs, nobs, action, reward, terminated = _batch_tensors(batch)
         shape = (obs.shape[0], self.nets.loc.shape[-1])
         # the stock loss draws the next-state actions first, then the actor's
-        next_noise = torch.randn(shape, generator=generator, device=obs.device, dtype=obs.dtype)
-        noise = torch.randn(shape, generator=generator, device=obs.device, dtype=obs.dtype)
+        next_noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
+        noise = torch.randn(shape, device=obs.device, dtype=obs.dtype)
         log_alpha = self.loss.log_alpha
         with torch.no_grad():
             alpha = log_alpha.detach().exp()

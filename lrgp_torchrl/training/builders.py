@@ -60,22 +60,13 @@ def build_high_agent(cfg, env):
                            **_agent_kwargs(cfg.agent.high, "high", cfg.device))
 
 
-def make_generator(seed: int, device) -> torch.Generator:
-    """A ``torch.Generator`` on ``device`` seeded with ``seed``."""
-    generator = torch.Generator(device=device)
-    generator.manual_seed(int(seed))
-    return generator
-
-
-def build_buffer(acfg, device, transform=None, generator: torch.Generator | None = None) -> ReplayBuffer:
+def build_buffer(acfg, device, transform=None) -> ReplayBuffer:
     """A uniform replay buffer of ``acfg.buffer_size`` transitions (TorchRL's
     LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking, here with its
     cheaper batch read, :class:`~lrgp_torchrl.data.GatherTensorStorage`), with an optional
-    write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`) and the ``generator``
-    its sampling draws from (None: torch's global one; TorchRL saves it in the buffer's state)."""
+    write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`)."""
     return ReplayBuffer(storage=GatherTensorStorage(int(acfg.buffer_size), device=device),
-                        sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform,
-                        generator=generator)
+                        sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform)
 
 
 def build_low_buffer(cfg, her) -> ReplayBuffer:

@@ -6,15 +6,12 @@ Both evaluate on a separate env instance with its own seed, deterministic polici
 """
 from __future__ import annotations
 
-from concurrent import futures
-
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
 from ..data.high_level import HighLevelTransitionsTransform
-from ..config import ConfigError, parallel_levels_reason
 from . import builders
 from .checkpoint import buffer_state_dict, load_buffer_state_dict
 
@@ -37,24 +34,17 @@ class _Learner:
         self.low.set_epsilon(eps)
         return eps
 
-    @staticmethod
-    def _update(agent, buffer, n: int) -> tuple:
-        """``n`` updates of ``agent`` on batches of ``buffer`` (none before it holds a batch): the
-        last losses (or None) and the number done. Touches nothing but the agent and its buffer
-        (LRGP runs the high level's in a second thread)."""
+    def _update(self, agent, buffer, n: int):
         losses = None
         if buffer is None or len(buffer) < buffer.batch_size:
-            return None, 0
+            return None
         for _ in range(n):
             losses = agent.update(buffer.sample())
-        return losses, n
+        self.updates += n
+        return losses
 
     def sizes(self) -> dict:
         return {"low_buffer": len(self.low_buffer)}
-
-    def close(self) -> None:
-        """Stop the collector (and any worker thread); the learner's state stays readable."""
-        self.collector.shutdown()
 
 
 class LRGPLearner(_Learner):
@@ -70,19 +60,9 @@ class LRGPLearner(_Learner):
         self.high, self.proposer = builders.build_high_agent(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
         self.low_buffer = builders.build_low_buffer(cfg, self.her)  # HER on it: the collector finds it there
-        # the high level's replay sampling and update noise draw from generators of its own (torch's
-        # global one serves acting and the low level), so that its updates can run in a second thread
-        # beside the low level's and a run stays reproducible (train.parallel_levels); both are saved
-        # in checkpoints (the buffer's state and the agent's)
         self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
             lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action,
-            next_run_subgoals=lrgp.next_run_subgoals), generator=builders.make_generator(seed + 4, cfg.device))
-        if self.high.draws_from_generator:
-            self.high.set_generator(builders.make_generator(seed + 5, cfg.device))
-        #: whether the two levels' updates run side by side (train.parallel_levels, resolved)
-        self.parallel_levels = self._resolve_parallel_levels(cfg)
-        self._worker = None  # the high level's update thread, started at the first side-by-side update
-        self._both_built = False  # both levels updated once (their compiled updates built or loaded), in turn
+            next_run_subgoals=lrgp.next_run_subgoals))
         self.reachability = builders.build_reachability(cfg, self.env)
         self.visited = builders.build_visited_goals(cfg, self.env)
         common = dict(low_horizon=lrgp.low_horizon, high_horizon=lrgp.high_horizon, run_limit=lrgp.run_limit,
@@ -111,46 +91,10 @@ class LRGPLearner(_Learner):
     def env_steps(self) -> int:
         return self.collector.env_steps
 
-    def _resolve_parallel_levels(self, cfg) -> bool:
-        """``train.parallel_levels`` for this learner: null is true wherever the levels can run side
-        by side (:func:`~lrgp_torchrl.config.parallel_levels_reason`, and a built high agent whose
-        update draws from its own generator); true where they cannot is a ConfigError."""
-        want = cfg.train.parallel_levels
-        if want is False:
-            return False
-        reason = parallel_levels_reason(cfg, int(cfg.threads) or torch.get_num_threads())
-        if reason is None and not self.high.draws_from_generator:
-            reason = (f"the high agent's {self.high.algorithm} update runs the stock loss (the fused update does not "
-                      f"handle this setting: see the log), which draws from torch's global generator")
-        if reason is not None and want:
-            raise ConfigError(f"config error at 'train.parallel_levels': true, but {reason}")
-        return reason is None
-
     def update(self, n_episodes: int) -> dict:
-        """``n_episodes`` episodes' worth of updates of each level (``agent.*.updates_per_episode``
-        each), then of a learned reachability classifier. With :attr:`parallel_levels` the high
-        level's run in a second thread while the low level's run in this one: they share no tensor
-        and no generator (the compiled updates release the GIL), so the result is bitwise that of
-        one level after the other at the same torch thread count (tests/test_train.py)."""
         out = {}
-        n_low = n_episodes * self.cfg.agent.low.updates_per_episode
-        n_high = n_episodes * self.cfg.agent.high.updates_per_episode
-        if self.parallel_levels and self._both_built:
-            if self._worker is None:
-                self._worker = futures.ThreadPoolExecutor(1, thread_name_prefix="lrgp-high-updates")
-            high_job = self._worker.submit(self._update, self.high, self.high_buffer, n_high)
-            try:
-                low, done_low = self._update(self.low, self.low_buffer, n_low)
-            finally:  # never go on (or raise) while the high level's thread still updates
-                futures.wait([high_job])
-            high, done_high = high_job.result()
-        else:
-            low, done_low = self._update(self.low, self.low_buffer, n_low)
-            high, done_high = self._update(self.high, self.high_buffer, n_high)
-            # the first updates of both levels run in this thread: building or loading compiled
-            # updates is left out of the side-by-side threads
-            self._both_built = self.low.update_count > 0 and self.high.update_count > 0
-        self.updates += done_low + done_high
+        low = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
+        high = self._update(self.high, self.high_buffer, n_episodes * self.cfg.agent.high.updates_per_episode)
         if self.reachability.learns_from_negatives:  # a learned classifier (lrgp.reachability=mlp)
             self.reachability.update(n_batches=n_episodes * self.cfg.lrgp.reachability_updates)
         for prefix, losses in (("low", low), ("high", high)):
@@ -160,12 +104,6 @@ class LRGPLearner(_Learner):
 
     def evaluate(self):
         return self.eval_collector.rollout_episodes()
-
-    def close(self) -> None:
-        super().close()
-        if self._worker is not None:
-            self._worker.shutdown(wait=True)
-            self._worker = None
 
     def sizes(self) -> dict:
         return {"low_buffer": len(self.low_buffer), "high_buffer": len(self.high_buffer),
@@ -256,12 +194,8 @@ class FlatLearner(_Learner):
     def env_steps(self) -> int:
         return self._env_steps
 
-    #: one level: its updates run in turn with collection
-    parallel_levels = False
-
     def update(self, n_episodes: int) -> dict:
-        losses, done = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
-        self.updates += done
+        losses = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
         return {} if losses is None else {f"low/{k}": v for k, v in losses.items()}
 
     def evaluate(self):

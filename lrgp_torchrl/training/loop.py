@@ -38,11 +38,6 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     seed = int(cfg.seed)
     torch.manual_seed(seed)
     learner = (LRGPLearner if cfg.algorithm == "lrgp" else FlatLearner)(cfg, seed)
-    threads_note = f"{cfg.threads} torch thread(s)"
-    if learner.parallel_levels:  # the two levels' updates side by side: the threads shared out between them
-        torch.set_num_threads(max(1, int(cfg.threads) // 2))
-        threads_note = (f"{cfg.threads} torch threads: the two levels' updates side by side, "
-                        f"{torch.get_num_threads()} each (train.parallel_levels)")
     episode, elapsed, curve, last_eval = 0, 0.0, [], {}
     if ckpt is not None:
         learner.load_state_dict(ckpt["learner"])
@@ -64,8 +59,8 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     progress = Progress(total, cfg.train.progress, cfg.train.log_every, start_episode=episode,
                         log_file=run_dir / "train.log")
     progress.log(f"{'resumed at episode ' + str(episode) if ckpt is not None else 'started'}: {cfg.algorithm} "
-                 f"on {cfg.env.name}, seed {seed}, {total} episodes; {describe_machine()}, "
-                 f"{threads_note}")  # wall times compare only on one machine (docs/speed.md, "Two CPU models")
+                 f"on {cfg.env.name}, seed {seed}, {total} episodes; {describe_machine()}, {cfg.threads} torch "
+                 f"thread(s)")  # wall times compare only on one machine (docs/speed.md, "Two CPU models")
     B = int(cfg.train.num_envs)
     if 0 < total - episode < B:
         # the B episodes run side by side: the run stops at the first tick at which `total` have ended
@@ -143,12 +138,11 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
         # a crash or Ctrl-C: flush what the torchrl logger holds (tensorboard's writer keeps up to two
         # minutes of scalars in memory) before the error propagates; the checkpoint by time bounds
         # the training lost
-        for close in ((logger.close,) if logger is not None else ()) + (learner.close,):
+        if logger is not None:
             try:
-                close()
+                logger.close()
             except Exception:  # noqa: BLE001  (the original error is the one to report)
                 pass
-        torch.set_num_threads(int(cfg.threads))
         raise
     finally:
         progress.close()
@@ -158,8 +152,7 @@ def train(cfg, run_dir: str | Path, timer: PhaseTimer | None = None) -> dict:
     if not last_eval or last_eval["episode"] != episode:
         last_eval = evaluate()
     checkpoint()
-    learner.close()
-    torch.set_num_threads(int(cfg.threads))  # as set_torch_threads left it (parallel_levels shares them out)
+    learner.collector.shutdown()
     w = wall()
     auc = success_auc(curve)
     # every eval.csv metric column, null where it does not apply (a flat baseline), so that all runs'
