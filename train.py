@@ -69,20 +69,32 @@ def _jobs_side_by_side(hc) -> int:
     return max(1, int(n_jobs))
 
 
-def _discard_unused_run_dir(path: str) -> None:
+def _discard_unused_run_dir(path: str, root: str | None = None) -> None:
     """Remove the directory Hydra made for a run that failed its config check, if it holds
-    nothing but Hydra's own files (``.hydra/`` and an empty ``train.log``): a typo leaves no
-    clutter under outputs/."""
+    nothing but Hydra's own files (``.hydra/`` and an empty ``train.log``), and the folders above
+    it that are left empty, up to but not including the top folder under ``root`` (default: the
+    working directory; ``outputs/`` itself stays): a typo leaves no clutter under outputs/ (such as
+    an empty ``outputs/pendulum/lrgp/``). Nothing outside ``root`` but the run dir itself is removed."""
     import shutil
     from pathlib import Path
 
-    p = Path(path)
+    p = Path(path).absolute()
     if not p.is_dir():
         return
     names = {c.name for c in p.iterdir()}
     log = p / "train.log"
-    if names <= {".hydra", "train.log"} and (not log.exists() or log.stat().st_size == 0):
-        shutil.rmtree(p, ignore_errors=True)
+    if not (names <= {".hydra", "train.log"} and (not log.exists() or log.stat().st_size == 0)):
+        return
+    shutil.rmtree(p, ignore_errors=True)
+    root = Path(root if root is not None else os.getcwd()).absolute()
+    for parent in p.parents:
+        # stop at the top folder under root (outputs/, multirun/), at root, or outside it
+        if parent.parent == root or root not in parent.parents:
+            break
+        try:
+            parent.rmdir()  # only if empty
+        except OSError:
+            break
 
 
 def _resume_run_dir(argv: list[str]) -> list[str]:

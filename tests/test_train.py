@@ -369,6 +369,38 @@ def test_bad_config_fails_before_training(tmp_path, name):
     assert not run_dir.exists() or {c.name for c in run_dir.iterdir()} - {".hydra", "train.log"}
 
 
+def test_a_failed_config_check_leaves_no_empty_folders_under_outputs(tmp_path):
+    """The run dir Hydra made (``outputs/<env>/<algo>/<date>``) goes, with the folders above it
+    that it leaves empty; ``outputs/`` itself, folders holding other runs, and anything outside the
+    working directory stay."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_script", REPO / "train.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = tmp_path / "outputs" / "pendulum" / "lrgp" / "2026-12-22_03-41-00_seed0"
+    (run / ".hydra").mkdir(parents=True)
+    (run / "train.log").write_text("")
+    other = tmp_path / "outputs" / "minigrid_empty" / "lrgp" / "an_earlier_run"
+    other.mkdir(parents=True)
+    mod._discard_unused_run_dir(str(run), root=str(tmp_path))
+    assert not (tmp_path / "outputs" / "pendulum").exists()
+    assert other.is_dir() and (tmp_path / "outputs").is_dir()
+    # a second failed run beside an earlier one of the same algo: only its own folder goes
+    run2 = other.parent / "2026-12-22_03-42-00_seed0"
+    (run2 / ".hydra").mkdir(parents=True)
+    mod._discard_unused_run_dir(str(run2), root=str(tmp_path))
+    assert not run2.exists() and other.is_dir()
+    # a run that wrote something is kept; a run dir outside root: only itself goes
+    (run2 / "checkpoints").mkdir(parents=True)
+    mod._discard_unused_run_dir(str(run2), root=str(tmp_path))
+    assert run2.is_dir()
+    outside = tmp_path / "elsewhere" / "deep" / "run"
+    outside.mkdir(parents=True)
+    mod._discard_unused_run_dir(str(outside), root=str(tmp_path / "outputs"))
+    assert not outside.exists() and (tmp_path / "elsewhere" / "deep").is_dir()
+
+
 def test_resume_rejects_a_missing_run_dir(tmp_path):
     res = run_train(f"resume={tmp_path / 'nope'}", run_dir=tmp_path / "run", timeout=60)
     assert res.returncode != 0
