@@ -343,6 +343,35 @@ def test_gym_adapter_specs_and_sparse_reward(batch_size):
     assert torch.equal(nxt["done"], nxt["terminated"] | nxt["truncated"])
 
 
+class InPlaceObsGoalEnv(TinyGoalEnv):
+    """TinyGoal with float32 observations handed out in the same arrays every step, written in place."""
+
+    def __init__(self):
+        super().__init__()
+        box = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = spaces.Dict(observation=box, achieved_goal=box, desired_goal=box)
+        self._out = {k: np.zeros(2, dtype=np.float32) for k in ("observation", "achieved_goal", "desired_goal")}
+
+    def _obs(self):
+        for k, v in (("observation", self.pos), ("achieved_goal", self.pos), ("desired_goal", self.goal)):
+            self._out[k][:] = v
+        return self._out
+
+
+def test_gym_adapter_copies_observations_a_gym_env_reuses():
+    """A step's tensors keep their values after later steps (the collector and HER hold them until
+    the episode ends), even where the gymnasium env writes its observation arrays in place."""
+    env = GymGoalEnv(InPlaceObsGoalEnv(), max_episode_steps=20)
+    env.set_seed(0)
+    td = env.reset()
+    td["action"] = torch.full((2,), 0.5)
+    first = env.step(td)["next"]["observation"]
+    kept = first.clone()
+    second = env.step(td)["next"]["observation"]
+    assert not torch.equal(second, kept)  # the point moved
+    assert torch.equal(first, kept)
+
+
 def test_gym_adapter_goal_achieved_sources():
     env = make_gym_goal_env("TinyGoal-v0", seed=0)  # distance_threshold 0.1 beats the never-true compute_terminated
     a = torch.tensor([[0.0, 0.0], [0.0, 0.09], [0.0, 0.15]])

@@ -243,6 +243,46 @@ def test_add_step_of_leaves_equals_add(told):
         HindsightExperienceReplay(all_equal, batch_size=(), max_episode_steps=5).add_step(leaves, no, no)
 
 
+@pytest.mark.parametrize("env_lengths", [[[7, 3, 10, 2]], [[6, 10, 3, 3], [9, 4, 6, 3]]])
+def test_add_step_stages_ticks_and_gives_what_add_gives(env_lengths):
+    """Ticks in which no episode ends are staged (kept as they are and written into the pending
+    episodes at the next end, several at once); what comes out, tick by tick, and the episodes
+    left pending are those of add, which writes every tick at once, with steps that did not act
+    among them."""
+    ticks = stream(env_lengths)
+    B = len(env_lengths)
+    gen = torch.Generator().manual_seed(5)
+    valids = [torch.rand(B, generator=gen) < 0.8 for _ in ticks]
+    by_td, by_leaves = (HindsightExperienceReplay(all_equal, batch_size=B, max_episode_steps=10, n_relabel=2,
+                                                  generator=torch.Generator().manual_seed(0)) for _ in range(2))
+    most_staged = 0
+    for step, valid in zip(ticks[:-1], valids):  # the last tick is left pending (no episode ends in it)
+        end = step["next", "done"].squeeze(-1)
+        a = by_td.add(step, episode_end=end, valid=valid)
+        leaves = {k: step.get(k) for k in step.keys(include_nested=True, leaves_only=True)}
+        b = by_leaves.add_step(leaves, episode_end=end, valid=valid, any_end=bool(end.any()))
+        assert a.batch_size == b.batch_size and (a == b).all()
+        most_staged = max(most_staged, len(by_leaves._staged))
+    assert most_staged >= 3  # (white box: several ticks were written in one go)
+    assert len(by_leaves._staged) > 0
+    # the pending episodes (read through the public API, which writes the staged ticks first)
+    lengths = by_leaves.lengths
+    assert not by_leaves._staged and torch.equal(lengths, by_td.lengths) and lengths.sum() > 0
+    pending = [TensorDict(state["episodes"], batch_size=[B, 10]) for state in (by_td.state_dict(), by_leaves.state_dict())]
+    for b, n in enumerate(lengths.tolist()):
+        assert (pending[0][b, :n] == pending[1][b, :n]).all()
+    # and from a state saved with ticks staged, a twin goes on as the original does
+    twin = HindsightExperienceReplay(all_equal, batch_size=B, max_episode_steps=10, n_relabel=2)
+    for _ in range(3):
+        by_leaves.add_step(leaves, episode_end=torch.zeros(B, dtype=torch.bool), valid=torch.ones(B, dtype=torch.bool))
+    assert by_leaves._staged
+    twin.load_state_dict(by_leaves.state_dict())
+    end = torch.ones(B, dtype=torch.bool)
+    a = twin.add_step(leaves, episode_end=end, valid=end)
+    b = by_leaves.add_step(leaves, episode_end=end, valid=end)
+    assert a.batch_size[0] > 0 and a.batch_size == b.batch_size and (a == b).all()
+
+
 def test_unbatched_env_steps_and_rollouts():
     ticks = [tick[0] for tick in stream([[2, 3]])]  # batch [] steps
     her = HindsightExperienceReplay(all_equal, batch_size=(), max_episode_steps=3)

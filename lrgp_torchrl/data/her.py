@@ -192,6 +192,12 @@ class HindsightExperienceReplay:
     first step) with ``lengths`` ``[B]``; episodes of different envs never mix.
     """
 
+    @property
+    def lengths(self) -> torch.Tensor:
+        """``[B]``: the length of each env's pending episode (staged ticks of :meth:`add_step` included)."""
+        self._flush()
+        return self._lengths
+
     def __init__(self, goal_achieved: GoalAchieved, batch_size, max_episode_steps: int,
                  strategy: str = "future", n_relabel: int = 1,
                  generator: torch.Generator | None = None, device="cpu"):
@@ -215,10 +221,13 @@ class HindsightExperienceReplay:
             generator.manual_seed(int(torch.randint(2**62, ()).item()))
         self.generator = generator
         self._n_envs = batch_size[0] if len(batch_size) else 1
-        self.lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
-        #: a Python int >= every pending length (what spares _write_one a host read per step: it
-        #: reads the lengths only once this bound passes max_episode_steps)
+        self._lengths = torch.zeros(self._n_envs, dtype=torch.long, device=self.device)
+        #: a Python int >= every pending length, staged ticks included (what spares _write_one a host
+        #: read per step: it reads the lengths only once this bound reaches max_episode_steps)
         self._longest = 0
+        #: ticks of add_step not yet written into the packed episodes, each (its leaves in column
+        #: order, its valid flags): see add_step
+        self._staged: list[tuple[list, torch.Tensor]] = []
         self._env_rows = torch.arange(self._n_envs, device=self.device)
         # packed [B, L + 1, F], allocated from the first step: slots 0..L-1 hold an episode's
         # steps, slot L is a spare that a step of an env that did not act may land in (_write_one)
@@ -258,6 +267,7 @@ class HindsightExperienceReplay:
             valid = torch.as_tensor(valid, device=self.device, dtype=torch.bool).reshape(step.batch_size)
         else:
             valid = torch.ones(step.batch_size, dtype=torch.bool, device=self.device)
+        self._flush()  # ticks staged by add_step come first
         if step.batch_dims == nb == 1:  # one step of B envs: the collector's hot path
             self._check_layout(step)
             return self._write_one(self._pack(step), end, valid)
@@ -276,7 +286,15 @@ class HindsightExperienceReplay:
         TensorDict and checking it each step (the hierarchical collector's append, every tick:
         at B = 1 that construction and those checks cost more than the append itself).
         ``any_end``: whether ``episode_end`` has a True entry, where the caller knows (spares a
-        host read of it); None: read it."""
+        host read of it); None: read it.
+
+        A tick in which no episode ends is *staged*: its tensors are kept as they are, not copied,
+        and written into the pending episodes with the other staged ticks, one stack per leaf, at
+        the next tick in which an episode ends (or when the episodes could outgrow
+        ``max_episode_steps``, or anything reads them). At B = 1 that is once per episode instead
+        of a cat, a cast and an indexed write every tick (docs/speed.md, "HER's ticks staged").
+        So, as with the steps ``EnvBase.rollout`` keeps until it stacks them, the tensors passed in
+        must not be modified in place afterwards."""
         if len(self.batch_size) != 1:
             raise ValueError("HindsightExperienceReplay.add_step: for batched envs (batch_size (B,)); use add")
         B = self._n_envs
@@ -296,12 +314,39 @@ class HindsightExperienceReplay:
                 if value.shape != (B, *shape):
                     raise ValueError(f"HindsightExperienceReplay.add_step: {key!r} has shape {list(value.shape)}, "
                                      f"expected {[B, *shape]}")
+        if any_end is None:
+            any_end = bool(episode_end.any())
+        if not any_end and self._longest < self.max_episode_steps:
+            self._staged.append((values, valid))
+            self._longest += 1
+            return self._empty()
+        self._flush()
         parts = [v if flat else v.reshape(B, -1) for v, flat in zip(values, self._step_flat)]
+        return self._write_one(self._cat_blocks(parts), episode_end, valid, any_end)
+
+    def _cat_blocks(self, parts: list) -> torch.Tensor:
+        """The packed float64 rows of the leaves ``parts`` (``[..., n]`` each, in column order)."""
         # one cat per dtype, then one cast each: a cat that casts as it goes (into a float64 out=)
         # takes twice as long at B = 1 (33 against 16 us here, for the 11 leaves of a tick)
         blocks = [(parts[a] if b - a == 1 else torch.cat(parts[a:b], -1)).to(torch.float64) for a, b in self._blocks]
-        packed = blocks[0] if len(blocks) == 1 else torch.cat(blocks, -1)
-        return self._write_one(packed, episode_end, valid, any_end)
+        return blocks[0] if len(blocks) == 1 else torch.cat(blocks, -1)
+
+    def _flush(self) -> None:
+        """Write the staged ticks of :meth:`add_step` into the pending episodes: one stack per leaf
+        and one indexed write of the steps that are valid, each at its episode's next free slot."""
+        staged = self._staged
+        if not staged:
+            return
+        self._staged = []
+        B, k = self._n_envs, len(staged)
+        parts = [torch.stack(leaf, 1).reshape(B, k, -1) for leaf in zip(*(values for values, _ in staged))]
+        packed = self._cat_blocks(parts)  # [B, k, F]
+        valid = torch.stack([v for _, v in staged], 1)  # [B, k]
+        steps = valid.long().cumsum(1)
+        # (the staging bound _longest kept every slot below max_episode_steps)
+        self._episodes[self._env_rows.unsqueeze(1).expand(B, k)[valid],
+                       (self._lengths.unsqueeze(1) + steps - 1)[valid]] = packed[valid]
+        self._lengths = self._lengths + steps[:, -1]
 
     # Pending episodes are one packed float64 tensor [B, L + 1, F] (every leaf flattened side by
     # side; exact for the floats, ints and bools of a transition): writing a step is then a single
@@ -373,7 +418,7 @@ class HindsightExperienceReplay:
         # episode (which starts at -lengths), later ones start after the previous end
         prev_end = torch.zeros_like(end)
         prev_end[:, 1:] = end[:, :-1]
-        start = torch.where(prev_end, t, -self.lengths.unsqueeze(-1)).cummax(dim=1).values
+        start = torch.where(prev_end, t, -self._lengths.unsqueeze(-1)).cummax(dim=1).values
         pos = t - start
         if (pos >= L).any():
             b = int((pos >= L).any(1).nonzero()[0])
@@ -396,7 +441,7 @@ class HindsightExperienceReplay:
             done_episodes[episode[write], pos[write]] = packed[write]
             done_lengths = pos[end] + valid[end].long()  # row-major order of `end` = episode order
         self._episodes[env.unsqueeze(-1).expand(B, T)[pending], pos[pending]] = packed[pending]
-        self.lengths = torch.where(n_ends > 0, 0, self.lengths) + pending.sum(1)
+        self._lengths = torch.where(n_ends > 0, 0, self._lengths) + pending.sum(1)
         self._longest = L  # (checked above: no episode is longer)
         if not any_end:
             return self._empty()
@@ -414,8 +459,8 @@ class HindsightExperienceReplay:
         steps of an episode are. That makes the append one write, not a read, a select and a
         write (at B = 1 each of those costs as much as the copy itself)."""
         L = self.max_episode_steps
-        self._episodes[self._env_rows, self.lengths] = packed
-        lengths = self.lengths + valid  # long + bool: the valid envs' episodes grow by one step
+        self._episodes[self._env_rows, self._lengths] = packed
+        lengths = self._lengths + valid  # long + bool: the valid envs' episodes grow by one step
         if self._longest < L:  # no episode can be longer than L yet: no read of the lengths
             self._longest += 1
         else:
@@ -424,12 +469,15 @@ class HindsightExperienceReplay:
                 b = int((lengths > L).nonzero()[0])
                 raise ValueError(f"HindsightExperienceReplay: env {b}'s episode is longer than max_episode_steps={L} "
                                  f"(no episode end within {L} steps); raise max_episode_steps to the env's time limit")
-        self.lengths = lengths
+        self._lengths = lengths
         if not (bool(end.any()) if any_end is None else any_end):
             return self._empty()
-        done_lengths = self.lengths[end]
+        done_lengths = self._lengths[end]
         done_episodes = self._episodes[end, :L]
-        self.lengths = torch.where(end, 0, self.lengths)
+        self._lengths = torch.where(end, 0, self._lengths)
+        # a tight bound again (one host read per tick in which an episode ends): at B = 1 it lets
+        # add_step stage the next episode's ticks from its first
+        self._longest = int(self._lengths.max())
         return her_relabel(self._unpack(done_episodes), done_lengths, self.goal_achieved, self.strategy,
                            self.n_relabel, self.generator)
 
@@ -447,10 +495,11 @@ class HindsightExperienceReplay:
     def state_dict(self) -> dict:
         """Pending episodes, their lengths and the generator state (plain tensors and dicts, so
         ``torch.load(weights_only=True)`` reads it)."""
+        self._flush()
         return {
             "episodes": (None if self._episodes is None  # the steps' slots, not the spare one
                          else self._unpack(self._episodes[:, :self.max_episode_steps]).to_dict()),
-            "lengths": self.lengths.clone(),
+            "lengths": self._lengths.clone(),
             "generator": self.generator.get_state(),
             "max_episode_steps": self.max_episode_steps,
         }
@@ -463,7 +512,7 @@ class HindsightExperienceReplay:
             raise ValueError(f"load_state_dict: saved with max_episode_steps={state_dict['max_episode_steps']}, "
                              f"this one has {self.max_episode_steps}")
         episodes = state_dict["episodes"]
-        self._empty_td = None
+        self._empty_td, self._staged = None, []
         if episodes is None:
             self._episodes, self._keys = None, None
         else:
@@ -471,7 +520,7 @@ class HindsightExperienceReplay:
             self._set_layout(td)
             packed = self._pack(td)
             self._episodes = torch.cat([packed, torch.zeros_like(packed[:, :1])], 1)  # and the spare slot
-        self.lengths = lengths.clone()
+        self._lengths = lengths.clone()
         self._longest = self.max_episode_steps
         self.generator.set_state(state_dict["generator"])
 
@@ -479,8 +528,8 @@ class HindsightExperienceReplay:
         """Forget the pending (unfinished) episodes, keeping the generator: for envs that restart
         their episodes, e.g. a run resumed on an env whose state was not saved
         (``GoalEnv.restores_episodes`` False)."""
-        self._episodes, self._keys, self._empty_td = None, None, None
-        self.lengths = torch.zeros_like(self.lengths)
+        self._episodes, self._keys, self._empty_td, self._staged = None, None, None, []
+        self._lengths = torch.zeros_like(self._lengths)
         self._longest = 0
 
 

@@ -204,7 +204,10 @@ class GymGoalEnv(GoalEnv):
 
     # --- gymnasium I/O ---------------------------------------------------------------------------
     def _to_td(self, obs: dict[str, Any]) -> TensorDictBase:
-        return TensorDict({k: torch.as_tensor(np.asarray(obs[k]), dtype=torch.float32).reshape(*self.batch_size, -1)
+        # torch.tensor copies (torch.as_tensor would share a float32 array's memory): a gymnasium env
+        # may hand out the same arrays every step, written in place, while the collector and HER
+        # keep a step's tensors until its episode ends (as EnvBase.rollout keeps its steps)
+        return TensorDict({k: torch.tensor(np.asarray(obs[k]), dtype=torch.float32).reshape(*self.batch_size, -1)
                            for k in _GOAL_KEYS}, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
