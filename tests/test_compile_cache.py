@@ -120,3 +120,36 @@ def test_a_stored_function_whose_guards_refuse_a_call_falls_back_to_the_ordinary
     torch.testing.assert_close(wrapper(x, w, 2.0), _affine(x, w, 2.0))
     assert list(wrapper._stored.values()) == [None]  # not tried again for that signature
     torch.testing.assert_close(wrapper(x, w, 2.0), _affine(x, w, 2.0))
+
+
+def test_the_vector_isa_probe_is_remembered_per_compiler_and_cpu(tmp_path):
+    """Inductor's vector-ISA probe (0.45 s of each process's start-up) runs once per CPU flags,
+    compiler binary and torch build: a later process trusts the flags (``cpp.vec_isa_ok``) only
+    where a probe with the same key found every ISA the flags report buildable."""
+    from torch._inductor import config, cpp_builder, cpu_vec_isa
+
+    if compile_cache._isa_key() is None:
+        pytest.skip("no C++ compiler, or not x86-64 Linux: the probe is not remembered there")
+    with config.patch({"cpp.vec_isa_ok": None}):  # (restored on exit, whatever the test sets)
+        verdict = compile_cache._trust_probed_vec_isa(tmp_path)
+        assert verdict is not None and config.cpp.vec_isa_ok is None and not verdict.exists()
+        with pytest.MonkeyPatch.context() as mp:  # a probe that rejected an ISA the flags report
+            mp.setattr(cpu_vec_isa, "valid_vec_isa_list", lambda: [])
+            compile_cache._remember_vec_isa(verdict)
+        assert not verdict.exists()
+        probed = [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()]
+        compile_cache._remember_vec_isa(verdict)
+        assert verdict.exists() == (probed == compile_cache._flag_isas(cpu_vec_isa))
+        if not verdict.exists():
+            pytest.skip(f"this machine's probe rejected an ISA its flags report ({probed})")
+        assert verdict.read_text() == ",".join(probed)
+        assert compile_cache._trust_probed_vec_isa(tmp_path) is None and config.cpp.vec_isa_ok is True
+    with config.patch({"cpp.vec_isa_ok": None}), pytest.MonkeyPatch.context() as mp:
+        # another compiler binary: another key, and the probe runs again
+        other = tmp_path / "g++"
+        other.write_text("#!/bin/sh\n")
+        other.chmod(0o755)
+        mp.setattr(cpp_builder, "get_cpp_compiler", lambda: str(other))
+        assert compile_cache._trust_probed_vec_isa(tmp_path) is not None and config.cpp.vec_isa_ok is None
+    with config.patch({"cpp.vec_isa_ok": False}):  # the user's own choice (TORCHINDUCTOR_VEC_ISA_OK) stays
+        assert compile_cache._trust_probed_vec_isa(tmp_path) is None and config.cpp.vec_isa_ok is False

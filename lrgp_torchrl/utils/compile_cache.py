@@ -10,6 +10,9 @@ it specialised on). :func:`load_or_build` keeps one file per function, argument 
 build, CPU and torch thread count under :func:`cache_dir` and returns None whenever anything fails, so that the caller
 falls back to the ordinary ``torch.compile`` path: a run never depends on this cache.
 
+Loading one also spares inductor's vector-ISA probe where a probe on this machine already
+passed (:func:`_trust_probed_vec_isa`: 0.45 s of each process's start-up).
+
 Only for pure functions of tensors and plain values, defined at module level (no modules or
 closures among their inputs): the fused DDQN and SAC arithmetic of
 :mod:`lrgp_torchrl.modules.fused`. Switch it off, or move it, with the environment variable
@@ -22,6 +25,7 @@ import inspect
 import logging
 import os
 import platform
+import shutil
 import sys
 from pathlib import Path
 from typing import Callable
@@ -73,6 +77,79 @@ def _key(fn: Callable, compile_kwargs: dict, args: tuple) -> str:
     return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
 
 
+# --- inductor's vector-ISA probe -----------------------------------------------------------------
+# Loading a stored compiled function makes inductor pick the CPU's vector instruction set
+# (torch._inductor.cpu_vec_isa.valid_vec_isa_list): for each ISA the CPU's flags report, it builds a
+# small test kernel and loads it in a child Python, 0.45 s of every process's start-up on the 2-core
+# AMD EPYC (docs/speed.md, "Threads and the cores a run has"). Its answer depends only on the CPU's
+# flags, the compiler and the torch build: once a probe on this machine found every ISA the flags
+# report buildable, a later process with the same flags, compiler binary and torch trusts the flags
+# (inductor's own ``cpp.vec_isa_ok`` switch, TORCHINDUCTOR_VEC_ISA_OK) and picks the same ISA
+# without the probe. Where the probe rejected one, or anything here fails, the probe runs as usual.
+def _isa_key() -> str | None:
+    """What the probe's answer depends on: the CPU's flags, the compiler binary, torch's build."""
+    if platform.machine() not in ("x86_64", "AMD64") or not sys.platform.startswith("linux"):
+        return None
+    from torch._inductor import config
+    from torch._inductor.cpp_builder import get_cpp_compiler
+
+    compiler = shutil.which(get_cpp_compiler())
+    if compiler is None:
+        return None
+    real = os.path.realpath(compiler)
+    st = os.stat(real)
+    with open("/proc/cpuinfo") as f:
+        flags = next((line for line in f if line.startswith("flags")), "")
+    parts = (torch.__version__, real, st.st_size, st.st_mtime_ns, flags, os.environ.get("ATEN_CPU_CAPABILITY"),
+             config.cpp.simdlen, os.environ.get("CXXFLAGS"))
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+
+def _flag_isas(cpu_vec_isa) -> list[str]:
+    """The ISAs the CPU's flags report (what inductor's probe then tries to build)."""
+    flags = cpu_vec_isa.x86_isa_checker()
+    return [str(isa) for isa in cpu_vec_isa.supported_vec_isa_list if all(f in flags for f in str(isa).split())]
+
+
+def _trust_probed_vec_isa(directory: Path) -> str | None:
+    """Set inductor's ``cpp.vec_isa_ok`` where an earlier probe with this key passed; returns the
+    key's file (None: nothing to remember, or the user set the switch)."""
+    try:
+        from torch._inductor import config
+
+        if config.cpp.vec_isa_ok is not None:  # the user's choice (TORCHINDUCTOR_VEC_ISA_OK)
+            return None
+        key = _isa_key()
+        if key is None:
+            return None
+        path = directory / f"vec_isa-{key}.ok"
+        if path.exists():
+            config.cpp.vec_isa_ok = True
+            return None
+        return path
+    except Exception as err:  # noqa: BLE001  (internals moved: probe as usual)
+        _log.debug("compile cache: vector-ISA key unavailable (%s: %s)", type(err).__name__, err)
+        return None
+
+
+def _remember_vec_isa(path: Path | None) -> None:
+    """After inductor's probe ran in this process: remember that it passed for every ISA the flags report."""
+    if path is None:
+        return
+    try:
+        from torch._inductor import cpu_vec_isa
+
+        probed = [str(isa) for isa in cpu_vec_isa.valid_vec_isa_list()]
+        if probed and probed == _flag_isas(cpu_vec_isa):
+            directory = path.parent
+            directory.mkdir(parents=True, exist_ok=True)
+            tmp = directory / f".{path.name}.{os.getpid()}.tmp"
+            tmp.write_text(",".join(probed))
+            os.replace(tmp, path)
+    except Exception as err:  # noqa: BLE001
+        _log.debug("compile cache: vector-ISA probe not remembered (%s: %s)", type(err).__name__, err)
+
+
 def load_or_build(fn: Callable, compile_kwargs: dict, args: tuple) -> Callable | None:
     """``torch.compile(fn, **compile_kwargs)`` for calls like ``fn(*args)``, loaded from
     :func:`cache_dir` if it is there, else built with ``aot_compile`` and stored (atomically: a
@@ -87,11 +164,13 @@ def load_or_build(fn: Callable, compile_kwargs: dict, args: tuple) -> Callable |
     except Exception as err:  # noqa: BLE001  (an argument it cannot key: compile as usual)
         _log.debug("compile cache: no key for %s (%s)", fn.__qualname__, err)
         return None
+    isa_verdict = _trust_probed_vec_isa(directory)
     if path.exists():
         try:
             with open(path, "rb") as fh:
                 loaded = torch.compiler.load_compiled_function(fh)
             _log.debug("compile cache: loaded %s", path)
+            _remember_vec_isa(isa_verdict)
             return loaded
         except Exception as err:  # noqa: BLE001  (a file of another build, a missing kernel: build anew)
             _log.debug("compile cache: could not load %s (%s: %s); building it anew", path, type(err).__name__, err)
@@ -104,6 +183,7 @@ def load_or_build(fn: Callable, compile_kwargs: dict, args: tuple) -> Callable |
     except Exception as err:  # noqa: BLE001  (no aot_compile, an unsupported function: compile as usual)
         _log.debug("compile cache: aot_compile of %s failed (%s: %s)", fn.__qualname__, type(err).__name__, err)
         return None
+    _remember_vec_isa(isa_verdict)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         built.save_compiled_function(str(path))
