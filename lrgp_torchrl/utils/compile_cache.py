@@ -111,7 +111,7 @@ def _flag_isas(cpu_vec_isa) -> list[str]:
     return [str(isa) for isa in cpu_vec_isa.supported_vec_isa_list if all(f in flags for f in str(isa).split())]
 
 
-def _trust_probed_vec_isa(directory: Path) -> str | None:
+def _trust_probed_vec_isa(directory: Path) -> Path | None:
     """Set inductor's ``cpp.vec_isa_ok`` where an earlier probe with this key passed; returns the
     key's file (None: nothing to remember, or the user set the switch)."""
     try:
