@@ -538,11 +538,12 @@ def test_speed_benchmarks_print_their_tables():
     from lrgp_torchrl.utils import cpu_model
 
     speed = subprocess.run([sys.executable, "benchmarks/lrgp_speed.py", "--B", "1", "2", "--episodes", "3", "--env",
-                            "minigrid_empty", "env.size=5", "eval.episodes=4", "agent.low.batch_size=8",
+                            "minigrid_empty", "--eager", "env.size=5", "eval.episodes=4", "agent.low.batch_size=8",
                             "agent.high.batch_size=8"], cwd=ROOT, env=_env(), capture_output=True, text=True,
                            timeout=240)
     out = _check(speed, "lrgp_speed.py")
     assert cpu_model() in out and f"{os.cpu_count()} cores" in out
+    assert "updates eager (--eager)" in out  # the header says how the updates ran
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines()
             if line.startswith("| lrgp |") or line.startswith("| ddqn_her |")]
     assert [(r[0], r[1]) for r in rows] == [("lrgp", "1"), ("lrgp", "2"), ("ddqn_her", "1"), ("ddqn_her", "2")]
