@@ -60,7 +60,9 @@ def run(algo: str, env: str, B: int, episodes: int, extra: list[str]) -> dict:
     tot = dict(timer.totals)
     collect = tot.get("collect", 0.0) - sum(tot.get(k, 0.0) for k in ("her", "expansion", "reachability"))
     row = {"algo": algo, "B": B, "threads": int(cfg.threads), "episodes": summary["episodes"], "wall_s": wall,
-           "compiled": bool(resolve_compile(cfg.agent.low.compile)) or (algo == "lrgp" and bool(resolve_compile(cfg.agent.high.compile))),
+           # as configured (agent.*.compile resolved); a build that fails falls back to eager with a warning
+           "compiled": bool(resolve_compile(cfg.agent.low.compile))
+           or (algo == "lrgp" and bool(resolve_compile(cfg.agent.high.compile))),
            "s_per_episode": wall / summary["episodes"], "env_steps_per_s": summary["env_steps"] / wall,
            "updates_per_s": summary["updates"] / wall, "success": summary["success_rate"],
            "collect": collect, **{k: tot.get(k, 0.0) for k in PHASES if k != "collect"}}
