@@ -110,21 +110,34 @@ def side_by_side(args) -> None:
             steady[name].append(steady_rate(evals))
             print(f"round {r + 1} {name}: {wall:.1f} s, {steady[name][-1]:.3f} s per episode between its first and "
                   f"last evaluation (episodes {evals[0][0]}-{evals[-1][0]})", flush=True)
-    ref = statistics.median(times["author"])
-    ref_steady = statistics.median(steady["author"])
     print(f"\n{args.episodes} FourRooms 15x15 training episodes, evaluation every 50 on 50, median of {args.rounds} "
           f"alternating rounds; {describe_machine()}. Whole process: wall time over the training episodes "
           "(start-up included); steady: seconds per episode between the first and the last evaluation "
-          "(evaluations included, start-up not)\n")
-    print("| program | wall s (each round) | median s | whole process s per episode | author / this | "
-          "steady s per episode (each round) | steady author / this |")
-    print("|---|---|---|---|---|---|---|")
-    for name in names:
+          "(evaluations included, start-up not); author / this: the medians' ratio, then each round's "
+          "(against the author's run of the same round)\n")
+    print("\n".join(ratio_table(times, steady, args.episodes)))
+
+
+def ratio_table(times: dict[str, list[float]], steady: dict[str, list[float]], episodes: int) -> list[str]:
+    """The side by side's markdown table: each program's wall and steady times per round, their
+    medians, and the author's over this program's, of the medians and round by round (above 1:
+    faster than the author's). ``times`` and ``steady`` hold one value per round, ``"author"`` first."""
+    ref, ref_steady = statistics.median(times["author"]), statistics.median(steady["author"])
+    lines = ["| program | wall s (each round) | median s | whole process s per episode | author / this (each round) | "
+             "steady s per episode (each round) | steady author / this (each round) |",
+             "|---|---|---|---|---|---|---|"]
+
+    def rounds(author, this, digits):
+        return " / ".join(f"{a / t:.{digits}f}" for a, t in zip(author, this))
+
+    for name in times:
         med, med_steady = statistics.median(times[name]), statistics.median(steady[name])
         label = "author's train_lrgp.py" if name == "author" else f"ours, {name}"
-        print(f"| {label} | {' / '.join(f'{t:.1f}' for t in times[name])} | {med:.1f} | "
-              f"{med / args.episodes:.3f} | {ref / med:.2f} | {' / '.join(f'{t:.3f}' for t in steady[name])} | "
-              f"{ref_steady / med_steady:.2f} |")
+        lines.append(f"| {label} | {' / '.join(f'{t:.1f}' for t in times[name])} | {med:.1f} | "
+                     f"{med / episodes:.3f} | {ref / med:.2f} ({rounds(times['author'], times[name], 2)}) | "
+                     f"{' / '.join(f'{t:.3f}' for t in steady[name])} | "
+                     f"{ref_steady / med_steady:.2f} ({rounds(steady['author'], steady[name], 2)}) |")
+    return lines
 
 
 def to_success(args) -> None:

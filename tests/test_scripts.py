@@ -595,3 +595,17 @@ def test_vs_author_steady_rate_leaves_start_up_out():
     late = [(e, s, t + 30.0) for e, s, t in evals]
     assert vs_author.steady_rate(late) == pytest.approx(0.1)
     assert np.isnan(vs_author.steady_rate(evals[:1]))
+
+
+def test_vs_author_table_gives_the_ratios_of_the_medians_and_of_each_round():
+    """author / ours per round divides the author's run of the same round, not the median."""
+    vs_author = _module("lrgp_vs_author_script", ROOT / "benchmarks" / "vs_author.py")
+    times = {"author": [40.0, 30.0], "defaults": [20.0, 10.0]}
+    steady = {"author": [0.12, 0.10], "defaults": [0.04, 0.05]}
+    lines = vs_author.ratio_table(times, steady, episodes=300)
+    ours = [c.strip() for c in lines[-1].strip("|").split("|")]
+    assert ours[0] == "ours, defaults" and ours[1] == "20.0 / 10.0" and ours[2] == "15.0"
+    assert ours[4] == "2.33 (2.00 / 3.00)"  # medians 35 / 15; rounds 40 / 20 and 30 / 10
+    assert ours[6] == "2.44 (3.00 / 2.00)"  # medians 0.11 / 0.045
+    author = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert author[0] == "author's train_lrgp.py" and author[4] == "1.00 (1.00 / 1.00)"
