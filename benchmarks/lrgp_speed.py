@@ -11,7 +11,9 @@ machine at one time.
     python benchmarks/lrgp_speed.py --eager               # eager updates (agent.*.compile=false)
 
 Updates run as ``train.py`` runs them by default (compiled where a C++ compiler is present, the
-stored compiled updates loaded: ``agent.*.compile=null``); the header says which. Until 2026-12-22
+stored compiled updates loaded: ``agent.*.compile=null``); the header says which. On a machine
+that has not built them yet, the first run builds them (tens of seconds, counted in its first row's
+updates): run it once before timing. Until 2026-12-22
 this script pinned eager updates instead: the rows of docs/speed.md measured before then are eager
 unless their command adds ``agent.*.compile=true``, and ``--eager`` reproduces them.
 """
