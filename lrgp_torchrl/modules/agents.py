@@ -13,7 +13,9 @@ An :class:`Agent` bundles the exploration policy, the deterministic policy, a st
 (lr 3e-4 for all networks) and a ``SoftUpdate`` (tau 0.005 after every update). Build one with
 :func:`make_agent`.
 
-Lean updates: by default the optimiser is the fused AdamW kernel, the soft update is one
+Lean updates: by default the optimiser is the fused AdamW kernel (stepped through
+:class:`~lrgp_torchrl.modules.optim.FusedAdamWStep`: the same kernel and state without
+``Optimizer.step``'s per-call Python), the soft update is one
 ``foreach`` lerp over all target parameters (the same arithmetic as ``SoftUpdate.step``), and DDQN
 and SAC compute their losses through :mod:`lrgp_torchrl.modules.fused`: the same losses and
 gradients as the stock ``DQNLoss``/``SACLoss`` (tested), from the same parameter tensors, with
@@ -51,6 +53,7 @@ from ..choices import DISCRETE_ACTION_AGENTS as DISCRETE_ALGORITHMS
 from ..choices import UPDATE_PATHS
 from .fused import _CompiledOrEager, fused_update_or_reason, resolve_compile
 from .networks import GoalConditionedMLP, ScaledTanh, bounds_of
+from .optim import FusedAdamWStep
 
 __all__ = ["Agent", "make_agent", "ALGORITHMS", "DISCRETE_ALGORITHMS", "CONTINUOUS_ALGORITHMS"]
 
@@ -101,6 +104,9 @@ class Agent(nn.Module):
             target_updater.init_()
         if update_path not in UPDATE_PATHS:
             raise ValueError(f"{name}: update_path must be one of {UPDATE_PATHS}, got {update_path!r}")
+        # the optimiser's step without Optimizer.step's per-call Python where it is the fused AdamW
+        # ("fused" and "lean"; "stock" steps through the optimiser itself)
+        self._opt_step = FusedAdamWStep(optimizer) if update_path != "stock" else None
         #: one foreach lerp for the soft update ("fused" and "lean"); SoftUpdate.step ("stock")
         self.foreach_target_update = update_path != "stock"
         self._foreach = self._foreach_lists() if self.foreach_target_update else None
@@ -205,7 +211,13 @@ class Agent(nn.Module):
                 raise KeyError(f"{self.name}: the batch has no 'desired_goal'")
             batch.set(("next", "desired_goal"), goal)
         with_actor = self.policy_delay == 1 or (self.update_count + 1) % self.policy_delay == 0
-        self.optimizer.zero_grad(set_to_none=True)
+        opt_step = self._opt_step
+        if opt_step is not None and opt_step.optimizer is not self.optimizer:  # an optimiser set by hand
+            opt_step = self._opt_step = FusedAdamWStep(self.optimizer)
+        if opt_step is not None:
+            opt_step.zero_grad()
+        else:
+            self.optimizer.zero_grad(set_to_none=True)
         losses, total = self._loss_backward(batch, with_actor)
         if self.check_every == 1:
             if not bool(torch.isfinite(total)):
@@ -213,7 +225,10 @@ class Agent(nn.Module):
         else:
             self._finite_log[self._pending] = torch.isfinite(total)
             self._pending += 1
-        self.optimizer.step()
+        if opt_step is not None:
+            opt_step.step()
+        else:
+            self.optimizer.step()
         if self._foreach is not None:
             torch._foreach_lerp_(*self._foreach)
         else:

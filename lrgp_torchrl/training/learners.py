@@ -24,6 +24,9 @@ class _Learner:
     def __init__(self, cfg):
         self.cfg = cfg
         self.schedule = builders.build_schedule(cfg)
+        # read once: a DictConfig read resolves its interpolations every time (1.2% of a FourRooms
+        # run when read at every update; docs/speed.md)
+        self.low_updates = int(cfg.agent.low.updates_per_episode)
         self.low = None
         self.low_buffer = None
         #: gradient updates done (both levels)
@@ -54,6 +57,8 @@ class LRGPLearner(_Learner):
     def __init__(self, cfg, seed: int):
         super().__init__(cfg)
         lrgp = cfg.lrgp
+        self.high_updates = int(cfg.agent.high.updates_per_episode)
+        self.reachability_updates = int(lrgp.reachability_updates)
         self.env = builders.build_env(cfg, cfg.train.num_envs, seed)
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
@@ -93,10 +98,10 @@ class LRGPLearner(_Learner):
 
     def update(self, n_episodes: int) -> dict:
         out = {}
-        low = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
-        high = self._update(self.high, self.high_buffer, n_episodes * self.cfg.agent.high.updates_per_episode)
+        low = self._update(self.low, self.low_buffer, n_episodes * self.low_updates)
+        high = self._update(self.high, self.high_buffer, n_episodes * self.high_updates)
         if self.reachability.learns_from_negatives:  # a learned classifier (lrgp.reachability=mlp)
-            self.reachability.update(n_batches=n_episodes * self.cfg.lrgp.reachability_updates)
+            self.reachability.update(n_batches=n_episodes * self.reachability_updates)
         for prefix, losses in (("low", low), ("high", high)):
             if losses is not None:
                 out.update({f"{prefix}/{k}": v for k, v in losses.items()})
@@ -195,7 +200,7 @@ class FlatLearner(_Learner):
         return self._env_steps
 
     def update(self, n_episodes: int) -> dict:
-        losses = self._update(self.low, self.low_buffer, n_episodes * self.cfg.agent.low.updates_per_episode)
+        losses = self._update(self.low, self.low_buffer, n_episodes * self.low_updates)
         return {} if losses is None else {f"low/{k}": v for k, v in losses.items()}
 
     def evaluate(self):
