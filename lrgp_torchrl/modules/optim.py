@@ -5,15 +5,16 @@ AdamW, lr 3e-4).
 networks: per call it walks every parameter's state (``_init_group``), groups the tensors by device
 and dtype and passes through its hooks and dynamo wrappers, about 85 us for the low agent's 10
 tensors and 105 us for the high SAC agent's 20 on the 2-core AMD EPYC, against a kernel of 78 and
-163 us (docs/speed.md, "The optimiser's step and the replay batch without their Python"). Written
+163 us (docs/speed.md, "The optimiser's step without its Python"). Written
 by hand because torch has no lighter entry to the same kernel: :class:`FusedAdamWStep` keeps the
 optimiser (its state, hyperparameters and ``state_dict`` are the optimiser's own, so checkpoints
 are unchanged) and, once the optimiser's own first step has created that state, calls
 ``torch._fused_adamw_`` on the same lists with the same arguments that ``Optimizer.step`` would
-pass it: the same kernel, bitwise the same parameters and moments (tests/test_agents.py). Anything
-it does not cover (another optimiser, several parameter groups, hooks, a parameter without a
-gradient, amsgrad, a gradient scaler, state replaced by ``load_state_dict``) goes through
-``optimizer.step()`` itself.
+pass it: the same kernel, bitwise the same parameters and moments (tests/test_optim.py). State
+replaced by ``load_state_dict`` is read again before the next step. Anything it does not cover
+(another optimiser, several parameter groups, hooks, a parameter without a gradient, amsgrad,
+maximize, a tensor learning rate, a gradient scaler, parameters of several devices or dtypes)
+goes through ``optimizer.step()`` itself.
 """
 from __future__ import annotations
 
