@@ -127,16 +127,16 @@ def ratio_table(times: dict[str, list[float]], steady: dict[str, list[float]], e
              "steady s per episode (each round) | steady author / this (each round) |",
              "|---|---|---|---|---|---|---|"]
 
-    def rounds(author, this, digits):
-        return " / ".join(f"{a / t:.{digits}f}" for a, t in zip(author, this))
+    def rounds(author, this):
+        return " / ".join(f"{a / t:.2f}" for a, t in zip(author, this))
 
     for name in times:
         med, med_steady = statistics.median(times[name]), statistics.median(steady[name])
         label = "author's train_lrgp.py" if name == "author" else f"ours, {name}"
         lines.append(f"| {label} | {' / '.join(f'{t:.1f}' for t in times[name])} | {med:.1f} | "
-                     f"{med / episodes:.3f} | {ref / med:.2f} ({rounds(times['author'], times[name], 2)}) | "
+                     f"{med / episodes:.3f} | {ref / med:.2f} ({rounds(times['author'], times[name])}) | "
                      f"{' / '.join(f'{t:.3f}' for t in steady[name])} | "
-                     f"{ref_steady / med_steady:.2f} ({rounds(steady['author'], steady[name], 2)}) |")
+                     f"{ref_steady / med_steady:.2f} ({rounds(steady['author'], steady[name])}) |")
     return lines
 
 

@@ -27,18 +27,25 @@ def _train(net, opt, zero_grad, step, n, seed=1):
         step()
 
 
+def _twins(n):
+    """Two equal networks trained ``n`` steps on the same batches: ``a`` through its optimiser's own
+    step, ``b`` through FusedAdamWStep. Returns ``(net_a, opt_a, net_b, opt_b, fast)``."""
+    net_a, opt_a = _net_and_opt()
+    net_b, opt_b = _net_and_opt()
+    fast = FusedAdamWStep(opt_b)
+    _train(net_a, opt_a, lambda: opt_a.zero_grad(set_to_none=True), opt_a.step, n)
+    _train(net_b, opt_b, fast.zero_grad, fast.step, n)
+    return net_a, opt_a, net_b, opt_b, fast
+
+
 def _same_state(a, b):
     sa, sb = a.state_dict()["state"], b.state_dict()["state"]
     return sa.keys() == sb.keys() and all(torch.equal(sa[k][n], sb[k][n]) for k in sa for n in sa[k])
 
 
 def test_it_is_bitwise_the_optimizers_own_step():
-    net_a, opt_a = _net_and_opt()
-    net_b, opt_b = _net_and_opt()
-    fast = FusedAdamWStep(opt_b)
+    net_a, opt_a, net_b, opt_b, fast = _twins(50)
     assert fast.covered()
-    _train(net_a, opt_a, lambda: opt_a.zero_grad(set_to_none=True), opt_a.step, 50)
-    _train(net_b, opt_b, fast.zero_grad, fast.step, 50)
     assert all(torch.equal(p, q) for p, q in zip(net_a.parameters(), net_b.parameters()))
     assert _same_state(opt_a, opt_b)
     assert float(opt_b.state[next(net_b.parameters())]["step"]) == 50
@@ -46,11 +53,7 @@ def test_it_is_bitwise_the_optimizers_own_step():
 
 
 def test_it_follows_a_loaded_state_and_changed_hyperparameters():
-    net_a, opt_a = _net_and_opt()
-    net_b, opt_b = _net_and_opt()
-    fast = FusedAdamWStep(opt_b)
-    _train(net_a, opt_a, lambda: opt_a.zero_grad(set_to_none=True), opt_a.step, 20)
-    _train(net_b, opt_b, fast.zero_grad, fast.step, 20)
+    net_a, opt_a, net_b, opt_b, fast = _twins(20)
     # a resume: the optimiser gets new moment tensors from a checkpoint (here: one taken earlier)
     net_c, opt_c = _net_and_opt()
     _train(net_c, opt_c, lambda: opt_c.zero_grad(set_to_none=True), opt_c.step, 5, seed=7)
@@ -64,11 +67,7 @@ def test_it_follows_a_loaded_state_and_changed_hyperparameters():
 
 
 def test_a_parameter_without_a_gradient_is_left_alone_as_by_the_optimiser():
-    net_a, opt_a = _net_and_opt()
-    net_b, opt_b = _net_and_opt()
-    fast = FusedAdamWStep(opt_b)
-    _train(net_a, opt_a, lambda: opt_a.zero_grad(set_to_none=True), opt_a.step, 3)
-    _train(net_b, opt_b, fast.zero_grad, fast.step, 3)
+    net_a, opt_a, net_b, opt_b, fast = _twins(3)
     frozen_a, frozen_b = net_a[0].bias, net_b[0].bias
     before = frozen_b.detach().clone()
     for net, opt, zero, step in ((net_a, opt_a, lambda: opt_a.zero_grad(set_to_none=True), opt_a.step),

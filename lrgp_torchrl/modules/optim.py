@@ -73,8 +73,8 @@ class FusedAdamWStep:
         if lists is None or self._state is not opt.state or lists[0] is not opt.param_groups[0]["params"]:
             lists = self._lists = self._read_lists()
             self._state = opt.state
-        grads = [p.grad for p in opt.param_groups[0]["params"]]
-        if lists is None or any(g is None for g in grads):
+        grads = None if lists is None else [p.grad for p in lists[0]]
+        if grads is None or any(g is None for g in grads):
             opt.step()  # creates the state on the first step; a parameter without a gradient is skipped there
             self._lists = None
             return
