@@ -1,7 +1,8 @@
 """Behaviour unchanged by refactors: a fixed-seed LRGP run and a fixed-seed flat DDQN+HER run
 write the ``eval.csv`` that the same commands wrote at commit 00f6de8 (before the 2026-12-17
 changes: torch-free config validation, the choices module, fused learned alpha, test-time rules,
-time-based checkpoints), every column but ``wall_time_s``.
+time-based checkpoints), every column but ``wall_time_s``; recorded again on 2026-12-22, when the
+replay buffers got generators of their own (``tests/data/regression/README.md``).
 
 Floating-point results depend on the CPU's kernels (docs/speed.md, "Two CPU models": one seed is
 not the same run on two CPU models), so the comparison runs only on the CPU model the files were

@@ -1,4 +1,6 @@
 """GatherTensorStorage: the same reads as TorchRL's LazyTensorStorage, through a cheaper path."""
+import warnings
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -101,3 +103,43 @@ def test_the_training_buffers_use_it():
 
     rb = builders.build_buffer(OmegaConf.create({"buffer_size": 10, "batch_size": 4}), "cpu")
     assert isinstance(rb.storage, GatherTensorStorage)
+
+
+@pytest.mark.parametrize("generator", [False, True], ids=["global generator", "own generator"])
+@pytest.mark.parametrize("n", [1, 2, 7])
+def test_sample_batches_are_the_batches_of_sampling_n_times(n, generator):
+    """Drawn at once, the n batches equal n ``sample()`` calls from the same generator state."""
+    def buffer():
+        rb = ReplayBuffer(storage=GatherTensorStorage(500), sampler=RandomSampler(), batch_size=32,
+                          generator=torch.Generator().manual_seed(3) if generator else None)
+        rb.extend(_transitions(300))
+        return rb
+
+    one_by_one, at_once = buffer(), buffer()
+    torch.manual_seed(0)
+    expected = [one_by_one.sample() for _ in range(n)]
+    torch.manual_seed(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # sample_batches keeps TorchRL's batch-size warning to itself
+        got = storage_module.sample_batches(at_once, n)
+    assert len(got) == n
+    for a, b in zip(expected, got):
+        _assert_same(a, b)
+    # and the generator is left where n samples leave it
+    if generator:
+        assert torch.equal(one_by_one._rng.get_state(), at_once._rng.get_state())
+    else:
+        state = torch.get_rng_state()
+        torch.manual_seed(0)
+        for _ in range(n):
+            one_by_one.sample()
+        assert torch.equal(torch.get_rng_state(), state)
+
+
+def test_sample_batches_refuses_a_bad_count():
+    rb = ReplayBuffer(storage=GatherTensorStorage(100), sampler=RandomSampler(), batch_size=8)
+    rb.extend(_transitions(50))
+    assert storage_module.sample_batches(rb, 0) == []
+    for bad in (-1, 2.0, True):
+        with pytest.raises(ValueError, match="non-negative integer"):
+            storage_module.sample_batches(rb, bad)

@@ -299,6 +299,47 @@ def test_next_run_subgoals_reach_the_high_buffers_expansion():
         assert expansion.next_run_subgoals is expected
 
 
+def test_each_levels_updates_draw_their_replay_batches_at_once_the_same_batches():
+    """Each replay buffer samples from a generator of its own, seeded from the run's seed and saved
+    in checkpoints, so ``LRGPLearner.update`` draws a level's batches for all its updates at once
+    (``lrgp_torchrl.data.sample_batches``) and trains exactly as sampling before each update
+    would: the same parameters afterwards, the SAC high level's random actions included."""
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+    from lrgp_torchrl.data import has_own_generator
+    from lrgp_torchrl.training.learners import LRGPLearner
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[*GRID, *SMALL, "train.num_envs=4", "agent.low.compile=false",
+                                           "agent.high.compile=false"])
+    validate_all(cfg)
+    a = LRGPLearner(cfg, 0)
+    assert has_own_generator(a.low_buffer) and has_own_generator(a.high_buffer)
+    a.set_episode(0)
+    episodes = a.episodes()
+    while len(a.low_buffer) < 16 or len(a.high_buffer) < 16:
+        next(episodes)
+    state = a.state_dict()
+    assert state["low_buffer"]["_rng"] is not None and state["high_buffer"]["_rng"] is not None
+    b = LRGPLearner(cfg, 0)
+    b.load_state_dict(state)
+    torch.manual_seed(0)
+    a.update(3)  # 3 episodes: 3 x 5 batches per level, each level's drawn at once
+    torch.manual_seed(0)
+    for agent, buffer, n in ((b.low, b.low_buffer, 3 * b.low_updates), (b.high, b.high_buffer, 3 * b.high_updates)):
+        for _ in range(n):
+            agent.update(buffer.sample())
+    for x, y in ((a.low, b.low), (a.high, b.high)):
+        assert x.update_count == y.update_count == 15
+        for (name, p), q in zip(x.loss_module.named_parameters(), y.loss_module.parameters()):
+            assert torch.equal(p, q), name
+    # and each buffer's generator is where the one-by-one draws left it
+    for x, y in ((a.low_buffer, b.low_buffer), (a.high_buffer, b.high_buffer)):
+        assert torch.equal(x._rng.get_state(), y._rng.get_state())
+
+
 def test_an_lrgp_checkpoint_from_before_her_moved_to_the_low_buffer_loads():
     """Checkpoints written before HER's pending episodes became the low buffer's state (its
     HERTransform) held them in the collector's "her" entry, with a buffer state without transform

@@ -12,7 +12,7 @@ from .high_level import (
 )
 from .lookup_tables import CellTable, ToleranceTable
 from .reachability import MLPReachability, Reachability, TabularReachability, run_reachable_pairs
-from .storage import GatherTensorStorage
+from .storage import GatherTensorStorage, has_own_generator, sample_batches
 from .visited_goals import VisitedGoals
 
 __all__ = [
@@ -20,5 +20,5 @@ __all__ = [
     "ESTIMATORS", "HighLevelTransitionsTransform", "batched_high_level_transitions", "count_high_level_transitions",
     "high_level_transitions",
     "penalty_transitions", "CellTable", "ToleranceTable", "MLPReachability", "Reachability", "TabularReachability",
-    "run_reachable_pairs", "VisitedGoals", "GatherTensorStorage",
+    "run_reachable_pairs", "VisitedGoals", "GatherTensorStorage", "has_own_generator", "sample_batches",
 ]

@@ -10,11 +10,13 @@ themselves.
 """
 from __future__ import annotations
 
+import warnings
+
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage
 
-__all__ = ["GatherTensorStorage"]
+__all__ = ["GatherTensorStorage", "has_own_generator", "sample_batches"]
 
 
 def _gather(td: TensorDict, index: torch.Tensor) -> TensorDict | None:
@@ -59,3 +61,39 @@ class GatherTensorStorage(LazyTensorStorage):
                 if out is not None:
                     return out
         return super().get(index)
+
+
+def sample_batches(buffer, n: int) -> list:
+    """``n`` replay batches of ``buffer.batch_size`` from one ``buffer.sample(n * batch_size)``, cut
+    into ``n`` views: the same batches as ``n`` calls of ``buffer.sample()`` in a row for a
+    ``RandomSampler`` (its ``torch.randint`` draws of ``n * batch_size`` indices are those of ``n``
+    draws of ``batch_size``, ``tests/test_storage.py``), with TorchRL's sampling code and each
+    leaf's gather paid once instead of ``n`` times.
+
+    For a learner whose ``n`` updates draw nothing from the generator the sampler uses (a DDQN
+    update draws nothing; a SAC update draws its actions from the global generator, which a
+    buffer built with ``generator=`` does not share): otherwise the batches differ from those of
+    sampling before each update, which is still uniform replay, but another run.
+    """
+    if not isinstance(n, int) or isinstance(n, bool) or n < 0:
+        raise ValueError(f"sample_batches: n must be a non-negative integer, got {n!r}")
+    if n == 0:
+        return []
+    if n == 1:
+        return [buffer.sample()]
+    size = buffer.batch_size
+    if size is None:
+        raise ValueError("sample_batches: the buffer has no batch_size")
+    with warnings.catch_warnings():
+        # TorchRL warns (once per buffer) that a batch size given to sample() overrides the
+        # buffer's: here that is the point
+        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes", category=UserWarning)
+        batch = buffer.sample(n * size)
+    return list(batch.split(size))
+
+
+def has_own_generator(buffer) -> bool:
+    """Whether a TorchRL ``ReplayBuffer`` samples from a generator of its own (built with
+    ``generator=`` or given one by ``set_rng``) rather than torch's global one. TorchRL keeps it in
+    the buffer's ``_rng`` attribute and offers no getter; its ``state_dict`` saves it there too."""
+    return getattr(buffer, "_rng", None) is not None

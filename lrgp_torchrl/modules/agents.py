@@ -132,6 +132,13 @@ class Agent(nn.Module):
         """Whether updates run the fused arithmetic of :mod:`lrgp_torchrl.modules.fused`."""
         return self._fused is not None
 
+    @property
+    def update_draws_random(self) -> bool:
+        """Whether an update draws from torch's global generator: SAC's sampled actions and TD3's
+        target-policy noise do; a DDQN or DDPG update is a function of its batch alone (so a
+        learner may draw several updates' replay batches at once and get the same batches)."""
+        return self.algorithm in ("sac", "td3")
+
     def _foreach_lists(self):
         """The (target, source) parameters ``SoftUpdate.step`` lerps, as flat lists for one
         ``torch._foreach_lerp_`` call (same arithmetic: ``target += tau * (source - target)``)."""

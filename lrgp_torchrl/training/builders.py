@@ -60,23 +60,31 @@ def build_high_agent(cfg, env):
                            **_agent_kwargs(cfg.agent.high, "high", cfg.device))
 
 
-def build_buffer(acfg, device, transform=None) -> ReplayBuffer:
+def build_buffer(acfg, device, transform=None, seed: int | None = None) -> ReplayBuffer:
     """A uniform replay buffer of ``acfg.buffer_size`` transitions (TorchRL's
     LazyTensorStorage: contiguous tensors, sampled without TensorDict stacking, here with its
     cheaper batch read, :class:`~lrgp_torchrl.data.GatherTensorStorage`), with an optional
-    write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`)."""
+    write-side ``transform`` (e.g. :class:`~lrgp_torchrl.data.HERTransform`).
+
+    With ``seed``, the sampler draws from a generator of its own (TorchRL's ``generator=``, saved
+    in the buffer's ``state_dict``), so its draws do not depend on what else draws from torch's
+    global one (a SAC update's actions): the learners then draw a level's replay batches for
+    several updates at once, the same batches (:func:`~lrgp_torchrl.data.sample_batches`)."""
+    generator = None if seed is None else torch.Generator(device=device).manual_seed(int(seed))
     return ReplayBuffer(storage=GatherTensorStorage(int(acfg.buffer_size), device=device),
-                        sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform)
+                        sampler=RandomSampler(), batch_size=int(acfg.batch_size), transform=transform,
+                        generator=generator)
 
 
-def build_low_buffer(cfg, her) -> ReplayBuffer:
+def build_low_buffer(cfg, her, seed: int | None = None) -> ReplayBuffer:
     """The low level's buffer; with HER (``her``, a :class:`~lrgp_torchrl.data.HindsightExperienceReplay`
     or None) on its write side, a :class:`~lrgp_torchrl.data.HERTransform` around it: the steps of
     unfinished episodes wait there, finished ones are written with their relabelled copies (the
     hierarchical collector finds the transform on the buffer)."""
     from ..data.her import HERTransform
 
-    return build_buffer(cfg.agent.low, cfg.device, transform=None if her is None else HERTransform.wrapping(her))
+    return build_buffer(cfg.agent.low, cfg.device, transform=None if her is None else HERTransform.wrapping(her),
+                        seed=seed)
 
 
 def build_schedule(cfg) -> EpsilonSchedule:

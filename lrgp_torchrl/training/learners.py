@@ -12,6 +12,7 @@ from torchrl.collectors import Collector
 
 from ..collectors import HierarchicalCollector
 from ..data.high_level import HighLevelTransitionsTransform
+from ..data.storage import has_own_generator, sample_batches
 from . import builders
 from .checkpoint import buffer_state_dict, load_buffer_state_dict
 
@@ -41,8 +42,13 @@ class _Learner:
         losses = None
         if buffer is None or len(buffer) < buffer.batch_size:
             return None
-        for _ in range(n):
-            losses = agent.update(buffer.sample())
+        if agent.update_draws_random and not has_own_generator(buffer):
+            # its updates draw from the generator the sampler uses: one batch before each update
+            batches = (buffer.sample() for _ in range(n))
+        else:  # the same batches, drawn at once (docs/speed.md, "Replay batches drawn at once")
+            batches = sample_batches(buffer, n)
+        for batch in batches:
+            losses = agent.update(batch)
         self.updates += n
         return losses
 
@@ -64,8 +70,10 @@ class LRGPLearner(_Learner):
         self.low = builders.build_low_agent(cfg, self.env)
         self.high, self.proposer = builders.build_high_agent(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
-        self.low_buffer = builders.build_low_buffer(cfg, self.her)  # HER on it: the collector finds it there
-        self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, transform=HighLevelTransitionsTransform(
+        # HER on it: the collector finds it there
+        self.low_buffer = builders.build_low_buffer(cfg, self.her, seed=seed + 4)
+        self.high_buffer = builders.build_buffer(cfg.agent.high, cfg.device, seed=seed + 5,
+                                                 transform=HighLevelTransitionsTransform(
             lrgp.estimator, lrgp.one_run_pairs, goal_to_action=self.proposer.goal_to_action,
             next_run_subgoals=lrgp.next_run_subgoals))
         self.reachability = builders.build_reachability(cfg, self.env)
@@ -175,7 +183,8 @@ class FlatLearner(_Learner):
         self.eval_env = builders.build_env(cfg, cfg.eval.episodes, seed + cfg.eval.seed_offset)
         self.low = builders.build_low_agent(cfg, self.env)
         self.her = builders.build_her(cfg, self.env, seed + 1)
-        self.low_buffer = builders.build_low_buffer(cfg, self.her)  # with HER, it relabels what it is given
+        # with HER, it relabels what it is given
+        self.low_buffer = builders.build_low_buffer(cfg, self.her, seed=seed + 4)
         B = self.env.batch_size[0]
         # the policy is a plain goal-conditioned actor: it needs no env transform (InitTracker, ...)
         self.collector = Collector(self.env, _ExplorationPolicy(self.low), frames_per_batch=B, total_frames=-1,
