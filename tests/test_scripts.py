@@ -558,6 +558,15 @@ def test_speed_benchmarks_print_their_tables():
                            "--batch", "1", "4"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     out = _check(envs, "env_speed.py")
     assert cpu_model() in out and any(line.startswith("| minigrid_empty |") for line in out.splitlines())
+    draws = subprocess.run([sys.executable, "benchmarks/replay_draws.py", "env.size=5", "agent.low.batch_size=8",
+                            "agent.high.batch_size=8", "agent.low.compile=false", "agent.high.compile=false",
+                            "--fill", "8", "--n", "2", "--calls", "1", "--rounds", "1", "--threads", "1"],
+                           cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    out = _check(draws, "replay_draws.py")
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| low")
+            or line.startswith("| high")]
+    assert cpu_model() in out and [r[:2] for r in rows] == [["low (ddqn)", "2"], ["high (sac)", "2"]]
+    assert all(float(r[2].split()[0]) > 0 and float(r[3].split()[0]) > 0 for r in rows)
 
 
 # --- benchmarks/reproduce.sh and benchmarks/make_results.sh ------------------------------------------

@@ -1,6 +1,7 @@
-"""The replay buffers' storage: TorchRL's ``LazyTensorStorage`` with a cheaper read of a sampled
-batch (no thesis section: this is the cost of drawing the replay batches of Sections 2.3 and 4.3;
-docs/speed.md, "Cheaper replay batches", has the measurements).
+"""The replay buffers' storage and draws: TorchRL's ``LazyTensorStorage`` with a cheaper read of a
+sampled batch, and several updates' batches drawn at once (no thesis section: this is the cost of
+drawing the replay batches of Sections 2.3 and 4.3; docs/speed.md, "Cheaper replay batches" and
+"Replay batches drawn at once", has the measurements).
 
 Each training episode draws ten replay batches (five per level). A stock ``LazyTensorStorage.get``
 of the sampler's index tensor first slices the storage's TensorDict to its filled length (while the
