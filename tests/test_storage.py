@@ -143,3 +143,19 @@ def test_sample_batches_refuses_a_bad_count():
     for bad in (-1, 2.0, True):
         with pytest.raises(ValueError, match="non-negative integer"):
             storage_module.sample_batches(rb, bad)
+
+
+def test_sample_batches_samples_other_samplers_one_by_one():
+    """Any sampler but a plain ``RandomSampler`` (its state may move between draws) is asked for
+    n batches of the buffer's size, one by one."""
+    calls = []
+
+    class Recording(RandomSampler):
+        def sample(self, storage, batch_size):
+            calls.append(batch_size)
+            return super().sample(storage, batch_size)
+
+    rb = ReplayBuffer(storage=GatherTensorStorage(100), sampler=Recording(), batch_size=8)
+    rb.extend(_transitions(50))
+    got = storage_module.sample_batches(rb, 4)
+    assert calls == [8, 8, 8, 8] and [b.batch_size for b in got] == [torch.Size([8])] * 4

@@ -15,7 +15,7 @@ import warnings
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage
+from torchrl.data import LazyTensorStorage, RandomSampler
 
 __all__ = ["GatherTensorStorage", "has_own_generator", "sample_batches"]
 
@@ -66,22 +66,25 @@ class GatherTensorStorage(LazyTensorStorage):
 
 def sample_batches(buffer, n: int) -> list:
     """``n`` replay batches of ``buffer.batch_size`` from one ``buffer.sample(n * batch_size)``, cut
-    into ``n`` views: the same batches as ``n`` calls of ``buffer.sample()`` in a row for a
-    ``RandomSampler`` (its ``torch.randint`` draws of ``n * batch_size`` indices are those of ``n``
-    draws of ``batch_size``, ``tests/test_storage.py``), with TorchRL's sampling code and each
-    leaf's gather paid once instead of ``n`` times.
+    into ``n`` views: for a ``RandomSampler`` the same batches as ``n`` calls of ``buffer.sample()``
+    in a row (its ``torch.randint`` draw of ``n * batch_size`` indices gives those of ``n`` draws of
+    ``batch_size`` and leaves the generator in the same state, ``tests/test_storage.py``), with
+    TorchRL's sampling code and each leaf's gather paid once instead of ``n`` times. Any other
+    sampler (without replacement, prioritized, a subclass: its state may change between draws) is
+    sampled ``n`` times.
 
-    For a learner whose ``n`` updates draw nothing from the generator the sampler uses (a DDQN
-    update draws nothing; a SAC update draws its actions from the global generator, which a
-    buffer built with ``generator=`` does not share): otherwise the batches differ from those of
-    sampling before each update, which is still uniform replay, but another run.
+    They are the batches of sampling before each of ``n`` updates only if those updates draw
+    nothing from the sampler's generator: a DDQN update draws nothing; a SAC update draws its
+    actions from torch's global generator, so its buffer needs a generator of its own (TorchRL's
+    ``generator=``, as the learners build their buffers). Otherwise they are still uniform replay,
+    but another run's batches.
     """
     if not isinstance(n, int) or isinstance(n, bool) or n < 0:
         raise ValueError(f"sample_batches: n must be a non-negative integer, got {n!r}")
     if n == 0:
         return []
-    if n == 1:
-        return [buffer.sample()]
+    if n == 1 or type(buffer.sampler) is not RandomSampler:
+        return [buffer.sample() for _ in range(n)]
     size = buffer.batch_size
     if size is None:
         raise ValueError("sample_batches: the buffer has no batch_size")
