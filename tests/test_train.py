@@ -48,6 +48,20 @@ PENDULUM = ["env=pendulum", "env.max_steps=50"]
 BASE = ["train.num_envs=1", "threads=1", "agent.low.compile=false", "agent.high.compile=false"]
 
 
+def compose_config(*overrides: str):
+    """The program's config for ``overrides``, composed in-process and validated as ``train.py``
+    validates it (for the tests that drive the learners and the loop directly)."""
+    from hydra import compose, initialize_config_dir
+
+    from lrgp_torchrl.config import register_configs, validate_all
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=list(overrides))
+    validate_all(cfg)
+    return cfg
+
+
 def run_train(*args: str, run_dir: Path | None = None, timeout: float = 150) -> subprocess.CompletedProcess:
     # a resume keeps the run's own settings (repeating them is allowed, changing them is not)
     base = [] if any(a.startswith("resume=") for a in args) else BASE
@@ -261,15 +275,9 @@ def test_resume_flat_baseline_mid_episode(tmp_path):
 def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
     """Table A.3's epsilon-greedy schedule (Figure A.1) drives every DDQN: the low agent's and a
     DDQN high agent's exploration, and the collector's epsilon-greedy answers, alike."""
-    from hydra import compose, initialize_config_dir
-
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.training.learners import LRGPLearner
 
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=["agent.high=ddqn", *GRID, *SMALL])
-    validate_all(cfg)
+    cfg = compose_config("agent.high=ddqn", *GRID, *SMALL)
     learner = LRGPLearner(cfg, 0)
     for episode in (0, 2000, 20000):
         eps = learner.set_episode(episode)
@@ -282,17 +290,11 @@ def test_a_ddqn_high_agent_follows_the_epsilon_schedule():
 def test_next_run_subgoals_reach_the_high_buffers_expansion():
     """``env.next_run_subgoals`` (via ``lrgp.next_run_subgoals``) sets the expansion of the high
     buffer the collector writes through; off by default."""
-    from hydra import compose, initialize_config_dir
-
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.data import HighLevelTransitionsTransform
     from lrgp_torchrl.training.learners import LRGPLearner
 
-    register_configs()
     for extra, expected in (([], False), (["env.next_run_subgoals=true"], True)):
-        with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-            cfg = compose("config", overrides=[*GRID, *SMALL, *extra])
-        validate_all(cfg)
+        cfg = compose_config(*GRID, *SMALL, *extra)
         assert cfg.lrgp.next_run_subgoals is expected
         learner = LRGPLearner(cfg, 0)
         (expansion,) = [t for t in learner.high_buffer.transform if isinstance(t, HighLevelTransitionsTransform)]
@@ -304,17 +306,10 @@ def test_each_levels_updates_draw_their_replay_batches_at_once_the_same_batches(
     in checkpoints, so ``LRGPLearner.update`` draws a level's batches for all its updates at once
     (``lrgp_torchrl.data.sample_batches``) and trains exactly as sampling before each update
     would: the same parameters afterwards, the SAC high level's random actions included."""
-    from hydra import compose, initialize_config_dir
-
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.data import has_own_generator
     from lrgp_torchrl.training.learners import LRGPLearner
 
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*GRID, *SMALL, "train.num_envs=4", "agent.low.compile=false",
-                                           "agent.high.compile=false"])
-    validate_all(cfg)
+    cfg = compose_config(*GRID, *SMALL, "train.num_envs=4", "agent.low.compile=false", "agent.high.compile=false")
     a = LRGPLearner(cfg, 0)
     assert has_own_generator(a.low_buffer) and has_own_generator(a.high_buffer)
     a.set_episode(0)
@@ -346,17 +341,11 @@ def test_an_lrgp_checkpoint_from_before_her_moved_to_the_low_buffer_loads():
     state: such a checkpoint still loads, and HER continues from its pending episodes."""
     import copy
 
-    from hydra import compose, initialize_config_dir
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.training.learners import LRGPLearner
 
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*GRID, *SMALL, "train.num_envs=2", "agent.low.compile=false",
-                                           "agent.high.compile=false"])
-    validate_all(cfg)
+    cfg = compose_config(*GRID, *SMALL, "train.num_envs=2", "agent.low.compile=false", "agent.high.compile=false")
     a = LRGPLearner(cfg, 0)
     a.set_episode(0)  # epsilon 1: the empty reachability table answers "reachable" at random
     a.collector._init_state()
@@ -507,20 +496,13 @@ def test_checkpoints_are_written_by_time(tmp_path, monkeypatch, minutes, expect_
     """``train.checkpoint_minutes``: a checkpoint whenever that much time passed since the last one
     (here: after every collected batch), whatever ``train.checkpoint_every`` says (0: off); with 0
     minutes only the final checkpoint is written."""
-    from hydra import compose, initialize_config_dir
-
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.training import loop
 
     saved = []
     real = loop.save_atomic
     monkeypatch.setattr(loop, "save_atomic", lambda obj, path: (saved.append(obj["episode"]), real(obj, path)))
-    register_configs()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*GRID, "train.episodes=12", "train.num_envs=4", "eval.every=0",
-                                           "eval.episodes=2", "train.checkpoint_every=0",
-                                           f"train.checkpoint_minutes={minutes}", *SMALL])
-    validate_all(cfg)
+    cfg = compose_config(*GRID, "train.episodes=12", "train.num_envs=4", "eval.every=0", "eval.episodes=2",
+                         "train.checkpoint_every=0", f"train.checkpoint_minutes={minutes}", *SMALL)
     loop.train(cfg, tmp_path)
     assert (tmp_path / "checkpoints" / "last.pt").is_file()
     if expect_periodic:
@@ -555,12 +537,7 @@ def test_the_program_exits_after_its_exit_handlers_and_threads_without_teardown(
 
 def test_a_crash_in_training_closes_the_logger_and_propagates(tmp_path, monkeypatch):
     # tensorboard's writer holds up to two minutes of scalars in memory: a run that dies must flush them
-    from hydra import compose, initialize_config_dir
-
-    from lrgp_torchrl.config import register_configs, validate_all
     from lrgp_torchrl.training import loop
-
-    register_configs()
 
     class Recorder:
         def __init__(self):
@@ -584,9 +561,7 @@ def test_a_crash_in_training_closes_the_logger_and_propagates(tmp_path, monkeypa
         return update(self, n)
 
     monkeypatch.setattr(loop.LRGPLearner, "update", failing_update)
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=[*BASE, *GRID, *TINY, "logger=csv"])
-    validate_all(cfg)
+    cfg = compose_config(*BASE, *GRID, *TINY, "logger=csv")
     with pytest.raises(RuntimeError, match="boom"):
         loop.train(cfg, tmp_path)
     assert recorder.closed == 1
