@@ -9,6 +9,7 @@ machine at one time.
     python benchmarks/lrgp_speed.py                       # B = 1, 4, 16, 64; 300 episodes each
     python benchmarks/lrgp_speed.py --B 1 16 --episodes 300 --env minigrid_fourrooms
     python benchmarks/lrgp_speed.py --eager               # eager updates (agent.*.compile=false)
+    python benchmarks/lrgp_speed.py --json speed.json     # also the rows as JSON, for plot_speed.py
 
 Updates run as ``train.py`` runs them by default (compiled where a C++ compiler is present, the
 stored compiled updates loaded: ``agent.*.compile=null``); the header says which. On a machine
@@ -20,6 +21,7 @@ unless their command adds ``agent.*.compile=true``, and ``--eager`` reproduces t
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -79,6 +81,8 @@ def main(argv=None):
     p.add_argument("--no-flat", action="store_true", help="skip the flat DDQN+HER rows")
     p.add_argument("--eager", action="store_true",
                    help="eager updates (agent.*.compile=false; this script's default until 2026-12-22)")
+    p.add_argument("--json", type=Path, default=None,
+                   help="also write the header and the rows (phases in ms per training episode) to this JSON file")
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -101,6 +105,13 @@ def main(argv=None):
                  f"{r['updates_per_s']:.0f}", f"{r['success']:.2f}",
                  *[f"{r[k] / n * 1e3:.2f}" for k in PHASES]]
         print("| " + " | ".join(map(str, cells)) + " |")
+    if args.json is not None:
+        out = {"benchmark": "lrgp_speed", "env": args.env, "episodes": args.episodes, "machine": describe_machine(),
+               "updates": " and ".join(compiled), "overrides": args.overrides, "date": time.strftime("%Y-%m-%d %H:%M"),
+               "rows": [{**{k: r[k] for k in ("algo", "B", "threads", "episodes", "s_per_episode", "env_steps_per_s",
+                                              "updates_per_s", "success")},
+                         "ms_per_episode": {k: r[k] / r["episodes"] * 1e3 for k in PHASES}} for r in rows]}
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -13,10 +13,13 @@ prints the episodes it took and the episodes per second beside the time.
     ../shared/tools/author-code.sh LRGP_GIT GSM_GIT /tmp/author     # once
     python benchmarks/vs_author.py --author /tmp/author --episodes 300 --rounds 3
     python benchmarks/vs_author.py --author /tmp/author --to-success --seeds 0 1 2
+
+``--json PATH`` also writes the side by side's times per round (for ``benchmarks/plot_speed.py``).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import statistics
@@ -116,6 +119,17 @@ def side_by_side(args) -> None:
           "(evaluations included, start-up not); author / this: the medians' ratio, then each round's "
           "(against the author's run of the same round)\n")
     print("\n".join(ratio_table(times, steady, args.episodes)))
+    if args.json is not None:
+        args.json.write_text(json.dumps(side_by_side_record(times, steady, args.episodes, args.ours), indent=1) + "\n")
+
+
+def side_by_side_record(times: dict[str, list[float]], steady: dict[str, list[float]], episodes: int,
+                        ours: list[str]) -> dict:
+    """What ``--json`` writes of a side by side (read by ``benchmarks/plot_speed.py``): the machine,
+    the date, our variants' overrides, and each program's wall and steady times, round by round."""
+    return {"benchmark": "vs_author", "episodes": episodes, "rounds": len(times["author"]),
+            "machine": describe_machine(), "date": time.strftime("%Y-%m-%d %H:%M"),
+            "overrides": {n: VARIANTS[n] for n in ours}, "wall_s": times, "steady_s_per_episode": steady}
 
 
 def ratio_table(times: dict[str, list[float]], steady: dict[str, list[float]], episodes: int) -> list[str]:
@@ -158,6 +172,7 @@ def main(argv=None):
     p.add_argument("--ours", nargs="+", default=["defaults", "B=1", "B=16"], choices=list(VARIANTS))
     p.add_argument("--to-success", action="store_true", help="time our defaults to test success 0.9 instead")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--json", type=Path, default=None, help="also write the side by side's times to this JSON file")
     args = p.parse_args(argv)
     if not (args.author / "venv/bin/python").exists():
         p.error(f"{args.author} has no venv/bin/python: run ../shared/tools/author-code.sh first")

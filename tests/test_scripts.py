@@ -532,15 +532,16 @@ def test_submitit_preset_keys_are_the_plugins():
 
 
 # --- benchmarks/ speed scripts --------------------------------------------------------------------
-def test_speed_benchmarks_print_their_tables():
-    """benchmarks/lrgp_speed.py (LRGP and flat rows, every phase column), update_speed.py and
-    env_speed.py run end to end on tiny settings, and each names the machine in its header."""
+def test_speed_benchmarks_print_their_tables(tmp_path):
+    """benchmarks/lrgp_speed.py (LRGP and flat rows, every phase column, and the same rows as
+    JSON), plot_speed.py on its JSON and a side by side's, update_speed.py and env_speed.py run end
+    to end on tiny settings, and each names the machine in its header."""
     from lrgp_torchrl.utils import cpu_model
 
     speed = subprocess.run([sys.executable, "benchmarks/lrgp_speed.py", "--B", "1", "2", "--episodes", "3", "--env",
-                            "minigrid_empty", "--eager", "env.size=5", "eval.episodes=4", "agent.low.batch_size=8",
-                            "agent.high.batch_size=8"], cwd=ROOT, env=_env(), capture_output=True, text=True,
-                           timeout=240)
+                            "minigrid_empty", "--eager", "--json", str(tmp_path / "speed.json"), "env.size=5",
+                            "eval.episodes=4", "agent.low.batch_size=8", "agent.high.batch_size=8"], cwd=ROOT,
+                           env=_env(), capture_output=True, text=True, timeout=240)
     out = _check(speed, "lrgp_speed.py")
     assert cpu_model() in out and f"{os.cpu_count()} cores" in out
     assert "updates eager (--eager)" in out  # the header says how the updates ran
@@ -549,6 +550,30 @@ def test_speed_benchmarks_print_their_tables():
     assert [(r[0], r[1]) for r in rows] == [("lrgp", "1"), ("lrgp", "2"), ("ddqn_her", "1"), ("ddqn_her", "2")]
     assert all(len(r) == 13 and float(r[3]) > 0 for r in rows)
     assert all(float(r[11]) > 0 for r in rows), "every run did updates"  # the updates column
+    record = json.loads((tmp_path / "speed.json").read_text())
+    assert record["benchmark"] == "lrgp_speed" and cpu_model() in record["machine"] and record["updates"] == "eager"
+    assert [(r["algo"], r["B"]) for r in record["rows"]] == [("lrgp", 1), ("lrgp", 2), ("ddqn_her", 1), ("ddqn_her", 2)]
+    for r, printed in zip(record["rows"], rows):  # the JSON holds the printed table's numbers
+        assert f"{r['s_per_episode']:.4f}" == printed[3]
+        assert [f"{r['ms_per_episode'][k]:.2f}" for k in ("collect", "her", "expansion", "reachability", "updates",
+                                                          "evaluation")] == printed[7:]
+    vs_author = _module("lrgp_vs_author_script", ROOT / "benchmarks" / "vs_author.py")
+    vs = vs_author.side_by_side_record({"author": [40.0, 38.0], "defaults": [18.0, 19.0], "B=1": [41.0, 39.0]},
+                                       {"author": [0.12, 0.11], "defaults": [0.045, 0.047], "B=1": [0.115, 0.11]},
+                                       300, ["defaults", "B=1"])
+    assert vs["rounds"] == 2 and vs["overrides"] == {"defaults": [], "B=1": ["train.num_envs=1"]}
+    (tmp_path / "vs.json").write_text(json.dumps(vs))
+    for extra in ([], ["--vs", str(tmp_path / "vs.json")]):
+        png = tmp_path / f"speed{len(extra)}.png"
+        plot = subprocess.run([sys.executable, "benchmarks/plot_speed.py", "--speed", str(tmp_path / "speed.json"),
+                               *extra, "--out", str(png)], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                              timeout=120)
+        _check(plot, "plot_speed.py")
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    wrong = subprocess.run([sys.executable, "benchmarks/plot_speed.py", "--speed", str(tmp_path / "vs.json"), "--out",
+                            str(tmp_path / "x.png")], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    assert wrong.returncode != 0 and "is not a lrgp_speed.py --json file" in wrong.stderr
+    assert not (tmp_path / "x.png").exists()
     upd = subprocess.run([sys.executable, "benchmarks/update_speed.py", "--threads", "1", "--iters", "2", "--rounds",
                           "1", "--no-compile"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=240)
     out = _check(upd, "update_speed.py")
