@@ -104,3 +104,27 @@ def test_describe_machine_names_the_usable_cores_when_fewer(monkeypatch):
     assert "64 cores (2 usable)" in machine.describe_machine()
     monkeypatch.setattr(machine, "usable_cores", lambda: 64)
     assert "64 cores, torch" in machine.describe_machine()
+
+
+ZEN2 = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 23\nmodel\t\t: 49\nmodel name\t: AMD EPYC\nstepping\t: 0\n\n"
+ZEN5 = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\nstepping\t: 1\n\n"
+
+
+def test_cpu_id_tells_apart_cpus_of_one_model_name():
+    # both report only "AMD EPYC" as their model name
+    assert machine.cpu_id(ZEN2) == "family 23 model 49 stepping 0"
+    assert machine.cpu_id(ZEN5) == "family 26 model 2 stepping 1"
+    # the first processor's block only; no family (another architecture): None
+    assert machine.cpu_id(ZEN5 + ZEN2.replace("26", "99")) == "family 26 model 2 stepping 1"
+    assert machine.cpu_id("processor\t: 0\nBogoMIPS\t: 50.00\nCPU implementer\t: 0x41\n\n") is None
+
+
+def test_describe_machine_names_the_cpu_family_and_torchs_vector_isa(monkeypatch):
+    import torch
+
+    monkeypatch.setattr(machine, "cpu_id", lambda: "family 26 model 2 stepping 1")
+    line = machine.describe_machine()
+    assert line.startswith(f"{machine.cpu_model()} (family 26 model 2 stepping 1, torch's CPU kernels "
+                           f"{torch.backends.cpu.get_cpu_capability()}), ")
+    monkeypatch.setattr(machine, "cpu_id", lambda: None)
+    assert machine.describe_machine().startswith(f"{machine.cpu_model()} (torch's CPU kernels ")

@@ -13,7 +13,7 @@ import os
 import platform
 from pathlib import Path
 
-__all__ = ["cpu_model", "describe_machine", "cgroup_cpu_limit", "usable_cores", "auto_threads", "set_torch_threads"]
+__all__ = ["cpu_model", "cpu_id", "describe_machine", "cgroup_cpu_limit", "usable_cores", "auto_threads", "set_torch_threads"]
 
 _log = logging.getLogger(__name__)
 
@@ -30,14 +30,43 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown CPU"
 
 
+def cpu_id(cpuinfo: str | None = None) -> str | None:
+    """The x86 CPU's family, model and stepping from ``/proc/cpuinfo`` (or the text ``cpuinfo``),
+    e.g. ``"family 23 model 49 stepping 0"``; None where they cannot be read (another OS or
+    architecture).
+
+    The model name alone does not tell CPUs apart: a virtual machine may report only ``"AMD
+    EPYC"`` for a Zen 2 (family 23, model 49) and a Zen 5 (family 26, model 2) alike, whose speeds
+    differ by a third on this project's runs (docs/speed.md, "At a glance")."""
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo") as f:
+                cpuinfo = f.read(1 << 16)
+        except OSError:
+            return None
+    fields = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            break  # the first processor's block
+        key, _, value = line.partition(":")
+        fields[key.strip().lower()] = value.strip()
+    if "cpu family" not in fields or "model" not in fields:
+        return None
+    out = f"family {fields['cpu family']} model {fields['model']}"
+    return out + (f" stepping {fields['stepping']}" if "stepping" in fields else "")
+
+
 def describe_machine() -> str:
-    """E.g. ``"AMD EPYC, 2 cores, torch 2.13.0+cpu"`` (plus the GPU's name where CUDA is available);
-    ``"64 cores (2 usable)"`` where the affinity mask or a cgroup quota leaves the process fewer."""
+    """E.g. ``"AMD EPYC (family 23 model 49 stepping 0, torch's CPU kernels AVX2), 2 cores, torch
+    2.13.0+cpu"`` (plus the GPU's name where CUDA is available); ``"64 cores (2 usable)"`` where
+    the affinity mask or a cgroup quota leaves the process fewer. The vector instruction set is the
+    one torch's CPU kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``)."""
     import torch
 
     cores, usable = os.cpu_count(), usable_cores()
-    parts = [cpu_model(), f"{cores} cores" + (f" ({usable} usable)" if cores and usable < cores else ""),
-             f"torch {torch.__version__}"]
+    ident = [i for i in (cpu_id(), f"torch's CPU kernels {torch.backends.cpu.get_cpu_capability()}") if i]
+    parts = [f"{cpu_model()} ({', '.join(ident)})",
+             f"{cores} cores" + (f" ({usable} usable)" if cores and usable < cores else ""), f"torch {torch.__version__}"]
     if torch.cuda.is_available():
         parts.append(f"GPU {torch.cuda.get_device_name(0)}")
     return ", ".join(parts)
