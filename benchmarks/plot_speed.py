@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 PHASES = ("updates", "collect", "her", "expansion", "reachability", "evaluation")
 COLOURS = {"updates": "#4c72b0", "collect": "#dd8452", "her": "#55a868", "expansion": "#c44e52",
            "reachability": "#8172b3", "evaluation": "#937860"}
-LABELS = {"lrgp": "LRGP", "ddqn_her": "DDQN+HER"}
+LABELS = {"lrgp": "LRGP", "ddqn_her": "DDQN\n+HER"}
 
 
 def _load(path: Path, benchmark: str) -> dict:
@@ -45,7 +45,8 @@ def _load(path: Path, benchmark: str) -> dict:
 
 
 def plot(speed: dict, vs: dict | None, out: Path) -> None:
-    fig, axes = plt.subplots(1, 2 if vs else 1, figsize=(12 if vs else 7, 4.5), squeeze=False)
+    fig, axes = plt.subplots(1, 2 if vs else 1, figsize=(13 if vs else 7.5, 5), squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 2]} if vs else None)
     ax = axes[0, 0]
     rows = speed["rows"]
     names = [f"{LABELS.get(r['algo'], r['algo'])}\nB = {r['B']}" for r in rows]
@@ -71,11 +72,11 @@ def plot(speed: dict, vs: dict | None, out: Path) -> None:
             ax.plot([i] * len(values), values, "ko", ms=4)
         ax.set_xticks(range(len(programs)),
                       ["author's\ntrain_lrgp.py" if n == "author" else f"ours,\n{n}" for n in programs], fontsize=8)
-        ax.set_ylabel("ms per training episode (steady: between first and last evaluation)")
-        ax.set_title(f"side by side, {vs['episodes']} FourRooms episodes, {vs['rounds']} alternating rounds "
-                     "(dots: rounds, bars: medians)", fontsize=9)
+        ax.set_ylabel("ms per training episode, steady")
+        ax.set_title(f"side by side: {vs['episodes']} FourRooms episodes, {vs['rounds']} alternating rounds\n"
+                     "(between the first and last evaluation; dots: rounds, bars: medians)", fontsize=9)
     fig.suptitle(f"{speed['machine']}; {speed['date']}", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
