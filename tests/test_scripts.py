@@ -570,6 +570,11 @@ def test_speed_benchmarks_print_their_tables(tmp_path):
                               timeout=120)
         _check(plot, "plot_speed.py")
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    stored = ROOT / "docs" / "results" / "speed"  # the files docs/img/speed.png is drawn from draw again
+    plot = subprocess.run([sys.executable, "benchmarks/plot_speed.py", "--speed", str(stored / "lrgp_speed_2026-12-25.json"),
+                           "--vs", str(stored / "vs_author_2026-12-25.json"), "--out", str(tmp_path / "stored.png")],
+                          cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    _check(plot, "plot_speed.py (stored files)")
     wrong = subprocess.run([sys.executable, "benchmarks/plot_speed.py", "--speed", str(tmp_path / "vs.json"), "--out",
                             str(tmp_path / "x.png")], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     assert wrong.returncode != 0 and "is not a lrgp_speed.py --json file" in wrong.stderr
