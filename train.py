@@ -21,7 +21,7 @@ import hydra  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from lrgp_torchrl.config import ConfigError, register_configs, resolve_resume, validate_all  # noqa: E402
+from lrgp_torchrl.config import ConfigError, register_configs, resolve_resume, unused_overrides, validate_all  # noqa: E402
 
 register_configs()
 
@@ -37,6 +37,10 @@ def main(cfg: DictConfig) -> float:
         print(f"error: {err}", file=sys.stderr)
         _discard_unused_run_dir(hc.runtime.output_dir)
         raise SystemExit(2)
+    unused = unused_overrides(cfg.algorithm, list(hc.overrides.task))
+    if unused:  # a sweep over algo=lrgp,ddqn_her agent.high=sac,td3 runs the flat jobs too: a note, not an error
+        print(f"note: algo={cfg.algorithm} is a flat baseline with no high level; {' '.join(unused)} "
+              f"{'has' if len(unused) == 1 else 'have'} no effect on it", file=sys.stderr)
     from lrgp_torchrl.utils import set_torch_threads
 
     cfg.threads = set_torch_threads(cfg.threads, _jobs_side_by_side(hc))

@@ -29,6 +29,25 @@ def uses_her(algorithm: str) -> bool:
     return algorithm == "lrgp" or algorithm.endswith("_her")
 
 
+#: config sections only LRGP reads (the flat baselines train agent.low alone, thesis Section 5.3)
+LRGP_ONLY_SECTIONS = ("agent.high", "lrgp")
+
+
+def unused_overrides(algorithm: str, overrides: list[str]) -> list[str]:
+    """The command-line ``overrides`` that set what ``algorithm`` does not read: for a flat baseline
+    every ``agent.high...`` and ``lrgp...`` override (a group choice such as ``agent.high=td3`` or a
+    value such as ``lrgp.penalty=-15``, with or without Hydra's ``+``/``++``/``~`` prefix), which
+    would otherwise be ignored silently. Empty for LRGP, which reads them all."""
+    if algorithm == "lrgp":
+        return []
+    out = []
+    for o in overrides:
+        key = o.lstrip("+~").split("=", 1)[0].strip()
+        if any(key == s or key.startswith(s + ".") or key.startswith(s + "@") for s in LRGP_ONLY_SECTIONS):
+            out.append(o)
+    return out
+
+
 class ConfigError(ValueError):
     """A config value is wrong; the message names the key (also ``key``, with the reason in
     ``detail``, where one key is at fault)."""

@@ -234,3 +234,34 @@ def test_a_run_saved_by_an_older_version_loads_on_the_current_schema(tmp_path):
     (tmp_path / "config.yaml").write_text(OmegaConf.to_yaml(old))
     with pytest.raises(ConfigError, match="her.enabled"):
         load_saved_config(tmp_path / "config.yaml")
+
+
+@pytest.mark.parametrize("algorithm, overrides, unused", [
+    ("ddqn_her", ["agent.high=td3", "seed=1", "agent.low.lr=1e-3", "lrgp.penalty=-15", "+agent.high.kwargs.x=1",
+                  "lrgp_x=1", "agent.highest=2"], ["agent.high=td3", "lrgp.penalty=-15", "+agent.high.kwargs.x=1"]),
+    ("ddqn", ["~agent.high.hidden", "her.n_relabel=4"], ["~agent.high.hidden"]),
+    ("lrgp", ["agent.high=td3", "lrgp.penalty=-15"], []),  # LRGP reads both sections
+])
+def test_overrides_a_flat_baseline_does_not_read_are_named(algorithm, overrides, unused):
+    from lrgp_torchrl.config import unused_overrides
+
+    assert unused_overrides(algorithm, overrides) == unused
+
+
+def test_train_notes_the_high_level_overrides_of_a_flat_run(tmp_path):
+    """A flat baseline with agent.high/lrgp overrides runs (a sweep may pair it with them) and says
+    they have no effect; without such overrides it says nothing."""
+    def run(*extra):
+        return subprocess.run([sys.executable, "train.py", "algo=ddqn_her", "env.size=5", "train.episodes=2",
+                               "train.num_envs=2", "eval.episodes=2", "agent.low.batch_size=8", "logger=none",
+                               "train.progress=none", "agent.low.compile=false", *extra,
+                               f"hydra.run.dir={tmp_path / str(len(extra))}"],
+                              cwd=REPO, capture_output=True, text=True, timeout=300,
+                              env={**os.environ, "RL_LOGGING_LEVEL": "WARNING"})
+    noted = run("agent.high=td3", "lrgp.penalty=-15")
+    assert noted.returncode == 0, noted.stderr[-2000:]
+    assert ("note: algo=ddqn_her is a flat baseline with no high level; agent.high=td3 lrgp.penalty=-15 have no "
+            "effect on it") in noted.stderr
+    plain = run()
+    assert plain.returncode == 0, plain.stderr[-2000:]
+    assert "no effect" not in plain.stderr
