@@ -27,10 +27,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-#: lrgp_speed.py's phases, bottom to top, and their colours
-PHASES = ("updates", "collect", "her", "expansion", "reachability", "evaluation")
-COLOURS = {"updates": "#4c72b0", "collect": "#dd8452", "her": "#55a868", "expansion": "#c44e52",
-           "reachability": "#8172b3", "evaluation": "#937860"}
 LABELS = {"lrgp": "LRGP", "ddqn_her": "DDQN\n+HER"}
 
 
@@ -51,9 +47,11 @@ def plot(speed: dict, vs: dict | None, out: Path) -> None:
     rows = speed["rows"]
     names = [f"{LABELS.get(r['algo'], r['algo'])}\nB = {r['B']}" for r in rows]
     bottom = [0.0] * len(rows)
-    for phase in PHASES:
-        heights = [r["ms_per_episode"].get(phase, 0.0) for r in rows]
-        ax.bar(names, heights, bottom=bottom, color=COLOURS[phase], label=phase)
+    # the phases as lrgp_speed.py wrote them (every one of them drawn), the updates at the bottom
+    phases = sorted(rows[0]["ms_per_episode"], key=lambda k: k != "updates")
+    for phase in phases:
+        heights = [r["ms_per_episode"][phase] for r in rows]
+        ax.bar(names, heights, bottom=bottom, label=phase)
         bottom = [b + h for b, h in zip(bottom, heights)]
     if vs:
         author = statistics.median(vs["steady_s_per_episode"]["author"]) * 1e3
